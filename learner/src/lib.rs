@@ -1,0 +1,6 @@
+//! The uavnes learner: prioritized replay, the rate limiter, MADDPG, checkpoints, the training
+//! loop and the `uavnes` command line (in `main.rs`).
+
+pub mod optim;
+pub mod rate_limiter;
+pub mod replay;

@@ -1,0 +1,1 @@
+//! Adam with gradient-norm clipping, and learning-rate schedules.

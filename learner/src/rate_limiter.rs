@@ -1,0 +1,1 @@
+//! Reverb-style rate limiter on samples per insert.

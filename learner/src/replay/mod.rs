@@ -1,0 +1,1 @@
+//! Prioritized experience replay: a ring of flat rows and a sum-tree.

@@ -1,0 +1,1 @@
+//! The multilayer perceptron shared by actors (forward) and the learner (backward).

@@ -1,0 +1,60 @@
+//! Every random stream of a run derives from the run seed, the actor id and a stream name, so
+//! the same seed and actor count reproduce a run, and no two streams overlap by accident.
+
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// The generator every stream uses: fast, small state, portable and reproducible.
+pub type StreamRng = Xoshiro256PlusPlus;
+
+/// What a stream is for; part of its seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stream {
+    /// Users, traffic, cell events and UAV start positions of an episode.
+    Episode,
+    /// Small-scale fading, a fixed number of draws per step (common random numbers).
+    Fading,
+    /// A policy's own randomness (Random, k-means++ restarts).
+    Policy,
+    /// Exploration noise of an actor.
+    Exploration,
+    /// Network initialisation.
+    Init,
+    /// Replay sampling.
+    Replay,
+}
+
+/// SplitMix64 finaliser: a bijective mix, so distinct inputs give distinct seeds.
+pub fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The seed of one stream: (run seed, stream, index) → u64. `index` is the episode number for
+/// per-episode streams, the actor id for per-actor ones.
+pub fn seed_of(run_seed: u64, stream: Stream, index: u64) -> u64 {
+    mix64(mix64(mix64(run_seed) ^ (stream as u64 + 1)) ^ index)
+}
+
+pub fn rng(run_seed: u64, stream: Stream, index: u64) -> StreamRng {
+    StreamRng::seed_from_u64(seed_of(run_seed, stream, index))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    #[test]
+    fn streams_differ_and_repeat() {
+        let a: u64 = rng(1, Stream::Episode, 0).random();
+        let b: u64 = rng(1, Stream::Episode, 0).random();
+        let c: u64 = rng(1, Stream::Fading, 0).random();
+        let d: u64 = rng(1, Stream::Episode, 1).random();
+        let e: u64 = rng(2, Stream::Episode, 0).random();
+        assert_eq!(a, b);
+        assert!(a != c && a != d && a != e && c != d);
+    }
+}

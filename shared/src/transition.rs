@@ -1,0 +1,78 @@
+//! The flat layout of one joint transition `(s, o_1..o_N, a, r, s', o'_1..o'_N, done)`.
+//!
+//! Defined once: the actor writes rows in this layout straight into shared memory, the learner's
+//! replay stores them as they are and its update reads them by these offsets.
+
+use crate::dims::{ACTION_DIM, Dims};
+use std::ops::Range;
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RowLayout {
+    pub dims: Dims,
+    pub state: Range<usize>,
+    pub obs: Range<usize>,
+    pub action: Range<usize>,
+    pub reward: Range<usize>,
+    pub next_state: Range<usize>,
+    pub next_obs: Range<usize>,
+    /// 1.0 when s' ends the episode (time limit), else 0.0.
+    pub done: usize,
+    /// f32 values per row.
+    pub len: usize,
+}
+
+impl RowLayout {
+    pub fn new(dims: Dims) -> RowLayout {
+        let mut at = 0;
+        let mut take = |n: usize| {
+            let r = at..at + n;
+            at += n;
+            r
+        };
+        let state = take(dims.state);
+        let obs = take(dims.n_uavs * dims.obs);
+        let action = take(dims.n_uavs * ACTION_DIM);
+        let reward = take(dims.n_uavs);
+        let next_state = take(dims.state);
+        let next_obs = take(dims.n_uavs * dims.obs);
+        let done = take(1).start;
+        RowLayout { dims, state, obs, action, reward, next_state, next_obs, done, len: at }
+    }
+
+    /// o_i within `obs` (or `next_obs`) of a row.
+    pub fn agent_obs(&self, i: usize) -> Range<usize> {
+        let o = self.dims.obs;
+        self.obs.start + i * o..self.obs.start + (i + 1) * o
+    }
+
+    pub fn agent_next_obs(&self, i: usize) -> Range<usize> {
+        let o = self.dims.obs;
+        self.next_obs.start + i * o..self.next_obs.start + (i + 1) * o
+    }
+
+    pub fn agent_action(&self, i: usize) -> Range<usize> {
+        self.action.start + i * ACTION_DIM..self.action.start + (i + 1) * ACTION_DIM
+    }
+
+    /// Bytes per row.
+    pub fn bytes(&self) -> usize {
+        self.len * std::mem::size_of::<f32>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_row_is_contiguous_and_sized() {
+        let d = Dims::new(3, 21, 150, 5);
+        assert_eq!(d.obs, 45);
+        assert_eq!(d.state, 630);
+        let l = RowLayout::new(d);
+        assert_eq!(l.len, 630 + 135 + 9 + 3 + 630 + 135 + 1);
+        assert_eq!(l.agent_obs(2).end, l.obs.end);
+        assert_eq!(l.agent_action(1), l.action.start + 3..l.action.start + 6);
+        assert_eq!(l.done, l.len - 1);
+    }
+}
