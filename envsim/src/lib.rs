@@ -1,1 +1,24 @@
+//! uavnes-envsim: the UAV-assisted cellular network with sleeping and failed cells
+//! (SCENARIO.md; the paper's sections II–III), its baseline policies and their evaluation.
+//! No learning here; everything is deterministic for a seed.
 
+pub mod action;
+pub mod antenna;
+pub mod baselines;
+pub mod cells;
+pub mod channel;
+pub mod energy;
+pub mod env;
+pub mod evaluation;
+pub mod layout;
+pub mod observation;
+pub mod radio;
+pub mod traffic;
+pub mod users;
+pub mod vec_env;
+
+pub use action::{Action, Limits};
+
+pub use baselines::Policy;
+pub use env::{Env, StepInfo};
+pub use vec_env::VecEnv;
