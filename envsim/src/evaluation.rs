@@ -1,1 +1,228 @@
-//!
+//! Running policies on the same evaluation episodes (common random numbers) and summarising
+//! them: coverage with its 95 % confidence interval, reward per step, UAV and system energy,
+//! and the saving against All-Cell-ON.
+
+use crate::action::Action;
+use crate::baselines::Policy;
+use crate::env::{Env, StepInfo};
+use uavnes_shared::Config;
+use uavnes_shared::config::CellMode;
+use uavnes_shared::streams::{Stream, seed_of};
+
+/// Evaluation episodes use indices from here on, training episodes below: disjoint seeds.
+pub const EVAL_EPISODE_BASE: u64 = 1 << 62;
+
+/// The episode seed of evaluation episode `e` of a run.
+pub fn eval_episode_seed(run_seed: u64, e: u64) -> u64 {
+    seed_of(run_seed, Stream::Episode, EVAL_EPISODE_BASE + e)
+}
+
+/// The seed of a policy's own randomness in evaluation episode `e`.
+pub fn eval_policy_seed(run_seed: u64, e: u64) -> u64 {
+    seed_of(run_seed, Stream::Policy, EVAL_EPISODE_BASE + e)
+}
+
+/// One episode's figures.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct EpisodeStats {
+    /// Mean of C(t) over the steps that had sleeping-cell users; NaN when none had.
+    pub coverage: f64,
+    /// Mean over steps of Σ_i r_i / N.
+    pub reward_per_step: f64,
+    /// Σ_t Σ_i E_i, J.
+    pub uav_energy_j: f64,
+    /// Σ_t (Σ GBS + Σ UAV), J.
+    pub system_energy_j: f64,
+    /// Σ_t of the All-Cell-ON reference at the same loads, J.
+    pub all_on_energy_j: f64,
+    pub steps_with_sleeping_users: u32,
+}
+
+/// Folds step infos into an episode's figures.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeAccumulator {
+    coverage_sum: f64,
+    reward_sum: f64,
+    steps: u32,
+    stats: EpisodeStats,
+}
+
+impl EpisodeAccumulator {
+    pub fn add(&mut self, s: &StepInfo) {
+        self.steps += 1;
+        self.reward_sum += s.mean_reward;
+        if s.sleeping_users > 0 {
+            self.coverage_sum += s.coverage;
+            self.stats.steps_with_sleeping_users += 1;
+        }
+        self.stats.uav_energy_j += s.uav_energy_j;
+        self.stats.system_energy_j += s.gbs_energy_j + s.uav_energy_j;
+        self.stats.all_on_energy_j += s.all_on_energy_j;
+    }
+
+    pub fn finish(&self) -> EpisodeStats {
+        let mut s = self.stats;
+        s.coverage = if s.steps_with_sleeping_users > 0 {
+            self.coverage_sum / f64::from(s.steps_with_sleeping_users)
+        } else {
+            f64::NAN
+        };
+        s.reward_per_step = self.reward_sum / f64::from(self.steps.max(1));
+        s
+    }
+}
+
+/// Runs one episode of `policy` on `env`; `per_step` receives every step's info.
+pub fn run_episode(
+    env: &mut Env,
+    policy: &mut dyn Policy,
+    episode_seed: u64,
+    policy_seed: u64,
+    mut per_step: impl FnMut(&StepInfo),
+) -> EpisodeStats {
+    env.reset(episode_seed);
+    policy.reset(env, policy_seed);
+    let mut actions = vec![Action::default(); env.dims.n_uavs];
+    let mut acc = EpisodeAccumulator::default();
+    loop {
+        policy.act(env, &mut actions);
+        let info = env.step(&actions);
+        acc.add(&info);
+        per_step(&info);
+        if info.done {
+            return acc.finish();
+        }
+    }
+}
+
+/// Mean and 95 % confidence half-width (Student t) of a sample; NaNs are left out.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MeanCi {
+    pub mean: f64,
+    pub ci95: f64,
+    pub n: usize,
+}
+
+impl MeanCi {
+    pub fn of(xs: &[f64]) -> MeanCi {
+        let v: Vec<f64> = xs.iter().copied().filter(|x| !x.is_nan()).collect();
+        let n = v.len();
+        if n == 0 {
+            return MeanCi { mean: f64::NAN, ci95: f64::NAN, n };
+        }
+        let mean = v.iter().sum::<f64>() / n as f64;
+        if n == 1 {
+            return MeanCi { mean, ci95: f64::NAN, n };
+        }
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        MeanCi { mean, ci95: t975(n - 1) * (var / n as f64).sqrt(), n }
+    }
+}
+
+/// The 0.975 quantile of Student's t with `df` degrees of freedom.
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => T[df - 1],
+        // Cornish-Fisher expansion about the normal quantile.
+        _ => {
+            let z: f64 = 1.959_964;
+            let d = df as f64;
+            z + (z.powi(3) + z) / (4.0 * d) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+        }
+    }
+}
+
+/// One policy's evaluation.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PolicyEvaluation {
+    pub policy: String,
+    pub episodes: Vec<EpisodeStats>,
+    /// Mean over episodes of the fleet's mean reward at each step t (the paper's Fig. 4).
+    pub reward_by_step: Vec<f64>,
+    /// Mean over episodes of C(t) at each step t (steps without sleeping users left out).
+    pub coverage_by_step: Vec<f64>,
+}
+
+/// The summary line of a policy.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    pub policy: String,
+    pub episodes: usize,
+    pub coverage: MeanCi,
+    pub reward_per_step: MeanCi,
+    pub uav_energy_j: MeanCi,
+    pub system_energy_j: MeanCi,
+    /// 1 − Σ E_system / Σ E_All-Cell-ON over the episodes.
+    pub energy_saving: f64,
+}
+
+impl PolicyEvaluation {
+    pub fn summary(&self) -> Summary {
+        let col = |f: fn(&EpisodeStats) -> f64| self.episodes.iter().map(f).collect::<Vec<_>>();
+        let system: f64 = self.episodes.iter().map(|e| e.system_energy_j).sum();
+        let all_on: f64 = self.episodes.iter().map(|e| e.all_on_energy_j).sum();
+        Summary {
+            policy: self.policy.clone(),
+            episodes: self.episodes.len(),
+            coverage: MeanCi::of(&col(|e| e.coverage)),
+            reward_per_step: MeanCi::of(&col(|e| e.reward_per_step)),
+            uav_energy_j: MeanCi::of(&col(|e| e.uav_energy_j)),
+            system_energy_j: MeanCi::of(&col(|e| e.system_energy_j)),
+            energy_saving: 1.0 - system / all_on,
+        }
+    }
+}
+
+/// Evaluates `policy` on episodes `0..episodes` of the run seed. A policy that wants every
+/// cell on gets an environment in All-Cell-ON mode (same users and traffic).
+pub fn evaluate(
+    config: &Config,
+    policy: &mut dyn Policy,
+    episodes: u32,
+    run_seed: u64,
+    mut on_episode: impl FnMut(u32),
+) -> PolicyEvaluation {
+    let mut c = config.clone();
+    if policy.all_cells_on() {
+        c.cells.mode = CellMode::AllOn;
+    }
+    let mut env = Env::new(&c);
+    let steps = env.steps() as usize;
+    let mut reward_sum = vec![0.0; steps];
+    let mut coverage_sum = vec![(0.0, 0u32); steps];
+    let mut out = Vec::with_capacity(episodes as usize);
+    for e in 0..episodes {
+        let mut t = 0;
+        let stats = run_episode(
+            &mut env,
+            policy,
+            eval_episode_seed(run_seed, u64::from(e)),
+            eval_policy_seed(run_seed, u64::from(e)),
+            |s| {
+                reward_sum[t] += s.mean_reward;
+                if s.sleeping_users > 0 {
+                    coverage_sum[t].0 += s.coverage;
+                    coverage_sum[t].1 += 1;
+                }
+                t += 1;
+            },
+        );
+        out.push(stats);
+        on_episode(e);
+    }
+    let n = f64::from(episodes.max(1));
+    PolicyEvaluation {
+        policy: policy.name().to_string(),
+        episodes: out,
+        reward_by_step: reward_sum.iter().map(|r| r / n).collect(),
+        coverage_by_step: coverage_sum
+            .iter()
+            .map(|(s, k)| if *k > 0 { s / f64::from(*k) } else { f64::NAN })
+            .collect(),
+    }
+}

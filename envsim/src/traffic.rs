@@ -10,8 +10,9 @@ use uavnes_shared::config::{self, TrafficKind};
 pub enum ClassProcess {
     /// mean·exp(σZ − σ²/2).
     LogNormal { mean_mbps: f64, sigma: f64 },
-    /// ON at `on_mbps` with P(ON→OFF) = p_off, P(OFF→ON) = p_on, stationary mean = `mean`.
-    OnOff { on_mbps: f64, p_on: f64, p_off: f64 },
+    /// `on_mbps` while ON, `off_mbps` while OFF, P(ON→OFF) = p_off, P(OFF→ON) = p_on;
+    /// stationary mean = π_on·on + (1 − π_on)·off = the class mean.
+    OnOff { on_mbps: f64, off_mbps: f64, p_on: f64, p_off: f64 },
 }
 
 impl ClassProcess {
@@ -23,11 +24,12 @@ impl ClassProcess {
             },
             TrafficKind::OnOff => {
                 let on = c.on_mbps.unwrap_or(c.mean_mbps);
-                let pi_on = (c.mean_mbps / on).clamp(0.0, 1.0);
+                let off = c.off_mbps.unwrap_or(0.0);
+                let pi_on = ((c.mean_mbps - off) / (on - off)).clamp(0.0, 1.0);
                 let p_off = 1.0 / c.mean_on_steps.unwrap_or(1.0).max(1.0);
                 // Stationary π_on = p_on / (p_on + p_off).
                 let p_on = (pi_on * p_off / (1.0 - pi_on)).min(1.0);
-                ClassProcess::OnOff { on_mbps: on, p_on, p_off }
+                ClassProcess::OnOff { on_mbps: on, off_mbps: off, p_on, p_off }
             }
         }
     }
@@ -133,11 +135,11 @@ impl Traffic {
                     let z: f64 = StandardNormal.sample(rng);
                     mean_mbps * (sigma * z - 0.5 * sigma * sigma).exp()
                 }
-                ClassProcess::OnOff { on_mbps, .. } => {
+                ClassProcess::OnOff { on_mbps, off_mbps, .. } => {
                     if self.on[j] {
                         on_mbps
                     } else {
-                        0.0
+                        off_mbps
                     }
                 }
             };

@@ -4,3 +4,5 @@
 pub mod optim;
 pub mod rate_limiter;
 pub mod replay;
+pub mod cli;
+pub mod evaluation_report;

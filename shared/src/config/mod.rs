@@ -106,6 +106,9 @@ pub struct TrafficClass {
     /// `on_off`: demand while ON, Mbit/s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on_mbps: Option<f64>,
+    /// `on_off`: demand while OFF (background traffic), Mbit/s; 0 when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub off_mbps: Option<f64>,
     /// `on_off`: mean ON duration, steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mean_on_steps: Option<f64>,
@@ -116,8 +119,8 @@ pub struct TrafficClass {
 pub enum TrafficKind {
     /// demand = mean · exp(σZ − σ²/2), Z ~ N(0, 1) every step: mean preserved.
     LogNormal,
-    /// Two-state chain: `on_mbps` while ON, 0 while OFF; ON lasts `mean_on_steps` on average and
-    /// the OFF duration is set so that the stationary mean is `mean_mbps`.
+    /// Two-state chain: `on_mbps` while ON, `off_mbps` while OFF; ON lasts `mean_on_steps` on
+    /// average and the OFF duration is set so that the stationary mean is `mean_mbps`.
     OnOff,
 }
 

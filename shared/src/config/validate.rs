@@ -155,6 +155,12 @@ impl Config {
                         }
                         None => c.inconsistent(&f("on_mbps"), "required for kind = \"on_off\"".into()),
                     }
+                    if let Some(off) = k.off_mbps {
+                        c.non_negative(&f("off_mbps"), off);
+                        if off.is_finite() && k.mean_mbps.is_finite() && off >= k.mean_mbps {
+                            c.inconsistent(&f("off_mbps"), "must be below mean_mbps".into());
+                        }
+                    }
                     match k.mean_on_steps {
                         Some(s) => c.range(&f("mean_on_steps"), s, 1.0, 1e6),
                         None => c.inconsistent(&f("mean_on_steps"), "required for kind = \"on_off\"".into()),
