@@ -293,7 +293,8 @@ impl Env {
             }
             self.links.push_user(j as u32, self.users_xy_m[j], demand[j], interference);
         }
-        self.links.set_positions(&self.channel, &self.uav_xy_m);
+        // The UAV gains are computed where they are needed: at the positions after the next
+        // move (in `step`), or at candidate positions by a policy that searches (Greedy).
     }
 
     /// Applies the fleet's actions (physical units) and advances one step.

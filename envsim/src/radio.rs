@@ -18,7 +18,8 @@ pub struct Links {
     pub gbs_interference_w: Vec<f64>,
     /// |h̃_ij|² of this step, S × N (user-major).
     pub fading: Vec<f64>,
-    /// w_ij·|h̃_ij|², S × N.
+    /// w_ij·|h̃_ij|², S × N, at the positions last given to `set_positions` /
+    /// `set_uav_position` (the environment sets them after each move).
     pub gain: Vec<f64>,
 }
 

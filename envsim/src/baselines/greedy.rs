@@ -47,6 +47,7 @@ impl Policy for Greedy {
         self.powers.extend_from_slice(env.uav_power_w());
         self.positions.clear();
         self.positions.extend_from_slice(env.uav_xy_m());
+        self.links.set_positions(ch, &self.positions);
         for (i, action) in actions.iter_mut().enumerate() {
             let q = env.uav_xy_m()[i];
             // (covered, progress, −energy), action.

@@ -1,0 +1,92 @@
+//! Config loading: defaults, files, overrides, and one error per bad field.
+
+use uavnes_shared::config::{ConfigBuilder, ConfigError};
+use uavnes_shared::{Config, Dims};
+
+fn invalid_fields(overrides: &[&str]) -> Vec<String> {
+    let mut b = ConfigBuilder::new();
+    for o in overrides {
+        b = b.set(o);
+    }
+    match b.build() {
+        Err(ConfigError::Invalid(errors)) => errors.into_iter().map(|e| e.field).collect(),
+        other => panic!("expected invalid fields for {overrides:?}, got {other:?}"),
+    }
+}
+
+#[test]
+fn default_is_valid_with_the_scenario_dimensions() {
+    let c = Config::default_scenario();
+    let d = Dims::from_config(&c);
+    assert_eq!((d.n_uavs, d.n_cells, d.n_users, d.obs, d.state), (3, 21, 150, 45, 630));
+}
+
+#[test]
+fn every_invalid_field_gives_its_own_error() {
+    assert_eq!(invalid_fields(&["uav.p_max_w=-1"]), ["uav.p_max_w"]);
+    assert_eq!(invalid_fields(&["users.count=0"]), ["users.count"]);
+    assert_eq!(invalid_fields(&["uav.count=0"]), ["uav.count"]);
+    assert_eq!(invalid_fields(&["uav.count=40"]), ["uav.count"]);
+    assert_eq!(invalid_fields(&["channel.bandwidth_hz=nan"]), ["channel.bandwidth_hz"]);
+    assert_eq!(invalid_fields(&["maddpg.gamma=inf"]), ["maddpg.gamma"]);
+    // Several bad fields: one error each, in field order.
+    assert_eq!(
+        invalid_fields(&["uav.p_max_w=-1", "users.count=0", "replay.alpha=2.0"]),
+        ["users.count", "uav.p_max_w", "replay.alpha"]
+    );
+}
+
+#[test]
+fn unknown_keys_are_refused() {
+    let e = ConfigBuilder::new().set("uav.colour=3").build().unwrap_err();
+    assert!(matches!(e, ConfigError::Override { .. }), "{e}");
+    let e = ConfigBuilder::new().text("file", "[uav]\ncolour = 3\n").build().unwrap_err();
+    assert!(matches!(e, ConfigError::Schema(ref m) if m.contains("colour")), "{e}");
+    let e = ConfigBuilder::new().text("file", "[nonsense]\nx = 1\n").build().unwrap_err();
+    assert!(matches!(e, ConfigError::Schema(_)), "{e}");
+}
+
+#[test]
+fn malformed_toml_names_the_file() {
+    let e = ConfigBuilder::new().text("my.toml", "[uav\ncount = 3").build().unwrap_err();
+    assert!(matches!(e, ConfigError::Syntax { ref path, .. } if path == "my.toml"), "{e}");
+    assert!(!e.to_string().contains('\n'), "one line: {e}");
+}
+
+#[test]
+fn wrong_types_are_refused() {
+    let e = ConfigBuilder::new().set("uav.count=\"three\"").build().unwrap_err();
+    assert!(matches!(e, ConfigError::Schema(_)), "{e}");
+}
+
+#[test]
+fn file_and_overrides_merge_over_defaults() {
+    let c = ConfigBuilder::new()
+        .text("f", "[uav]\ncount = 4\n")
+        .set("cells.mode=all_on")
+        .set("maddpg.actor_hidden=[64, 64]")
+        .build()
+        .unwrap();
+    assert_eq!(c.uav.count, 4);
+    assert_eq!(c.cells.mode, uavnes_shared::config::CellMode::AllOn);
+    assert_eq!(c.maddpg.actor_hidden, [64, 64]);
+    assert_eq!(c.users.count, 150, "untouched values keep their defaults");
+}
+
+#[test]
+fn fingerprint_is_stable_and_sensitive() {
+    let a = Config::default_scenario();
+    let b = ConfigBuilder::new().build().unwrap();
+    assert_eq!(a.fingerprint(), b.fingerprint());
+    let c = ConfigBuilder::new().set("uav.altitude_m=120").build().unwrap();
+    assert_ne!(a.fingerprint(), c.fingerprint());
+    // The canonical TOML round-trips to the same config.
+    let d = ConfigBuilder::new().text("canonical", &a.to_toml()).build().unwrap();
+    assert_eq!(a, d);
+}
+
+#[test]
+fn missing_file_is_a_read_error() {
+    let e = ConfigBuilder::new().file(std::path::Path::new("/nonexistent/uavnes.toml")).unwrap_err();
+    assert!(matches!(e, ConfigError::Read { .. }), "{e}");
+}
