@@ -1,1 +1,10 @@
+//! One uavnes actor: the decentralised actor networks (forward only), OU exploration noise and
+//! the rollout of its vectorised environments into transition rows.
 
+pub mod noise;
+pub mod policy;
+pub mod rollout;
+
+pub use noise::OuNoise;
+pub use policy::{ActorNets, Decentralised};
+pub use rollout::Rollout;

@@ -6,3 +6,5 @@ pub mod rate_limiter;
 pub mod replay;
 pub mod cli;
 pub mod evaluation_report;
+pub mod maddpg;
+pub mod train;

@@ -2,6 +2,7 @@
 
 mod config_cmd;
 mod eval_cmd;
+mod train_cmd;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
@@ -25,6 +26,8 @@ pub enum Command {
     },
     /// Evaluate policies on the same episodes and print the table.
     Eval(eval_cmd::EvalArgs),
+    /// Train MADDPG, then evaluate it against the baselines.
+    Train(train_cmd::TrainArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -64,5 +67,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Config { what: ConfigCommand::Show { config } } => config_cmd::show(&config),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args),
     }
 }

@@ -1,0 +1,83 @@
+//! The decentralised policies of one actor process: N actor networks, forward only, loaded from
+//! the flat parameters the learner publishes (agent after agent).
+
+use uavnes_shared::nn::{Mlp, MlpShape, NnError, Scratch};
+
+pub struct ActorNets {
+    nets: Vec<Mlp>,
+    scratch: Vec<Scratch>,
+    version: u64,
+}
+
+impl ActorNets {
+    /// N networks of `shape`, parameters from `params` (N × n_params).
+    pub fn from_flat(shape: &MlpShape, n_agents: usize, params: &[f32], version: u64) -> Result<ActorNets, NnError> {
+        let per = shape.n_params();
+        if params.len() != per * n_agents {
+            return Err(NnError::ParamCount { sizes: shape.sizes.clone(), expected: per * n_agents, got: params.len() });
+        }
+        let nets = params
+            .chunks_exact(per)
+            .map(|p| Mlp::from_params(shape.clone(), p.to_vec()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let scratch = (0..n_agents).map(|_| Scratch::new(shape)).collect();
+        Ok(ActorNets { nets, scratch, version })
+    }
+
+    /// Swaps in new parameters without allocating; refuses a wrong length.
+    pub fn set_flat(&mut self, params: &[f32], version: u64) -> Result<(), NnError> {
+        let per = self.nets[0].n_params();
+        if params.len() != per * self.nets.len() {
+            let shape = self.nets[0].shape();
+            return Err(NnError::ParamCount { sizes: shape.sizes.clone(), expected: per * self.nets.len(), got: params.len() });
+        }
+        for (net, p) in self.nets.iter_mut().zip(params.chunks_exact(per)) {
+            net.params_mut().copy_from_slice(p);
+        }
+        self.version = version;
+        Ok(())
+    }
+
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    pub fn n_agents(&self) -> usize {
+        self.nets.len()
+    }
+
+    /// a_i = μ_i(o_i) ∈ [−1, 1]³.
+    pub fn act(&mut self, agent: usize, obs: &[f32], out: &mut [f32]) {
+        self.nets[agent].forward_one(obs, &mut self.scratch[agent], out);
+    }
+}
+
+/// The trained policy as an evaluation `Policy`: each UAV acts on its own observation only
+/// (decentralised execution), deterministically (no noise).
+pub struct Decentralised {
+    nets: ActorNets,
+    obs: Vec<f32>,
+    raw: [f32; 3],
+}
+
+impl Decentralised {
+    pub fn new(nets: ActorNets, obs_dim: usize) -> Decentralised {
+        Decentralised { nets, obs: vec![0.0; obs_dim], raw: [0.0; 3] }
+    }
+}
+
+impl uavnes_envsim::Policy for Decentralised {
+    fn name(&self) -> &str {
+        "maddpg"
+    }
+
+    fn reset(&mut self, _env: &uavnes_envsim::Env, _seed: u64) {}
+
+    fn act(&mut self, env: &uavnes_envsim::Env, actions: &mut [uavnes_envsim::Action]) {
+        for (i, a) in actions.iter_mut().enumerate() {
+            env.observation(i, &mut self.obs);
+            self.nets.act(i, &self.obs, &mut self.raw);
+            *a = env.limits.from_tanh(self.raw);
+        }
+    }
+}

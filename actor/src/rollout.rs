@@ -1,0 +1,134 @@
+//! An actor's unit of work: step its VecEnv with the decentralised policies plus OU noise and
+//! write one transition row per env, in the shared row layout, wherever the caller says
+//! (straight into a loaned shared-memory slice, or a Vec in process).
+
+use crate::noise::OuNoise;
+use crate::policy::ActorNets;
+use uavnes_envsim::evaluation::{EpisodeAccumulator, EpisodeStats};
+use uavnes_envsim::{Action, StepInfo, VecEnv};
+use uavnes_shared::dims::ACTION_DIM;
+use uavnes_shared::streams::{Stream, StreamRng, rng, seed_of};
+use uavnes_shared::{Config, RowLayout};
+
+/// The training episode seed of an actor's `k`-th episode: disjoint across actors and from
+/// evaluation seeds (which start at 2^62).
+pub fn train_episode_seed(run_seed: u64, actor_id: u32, k: u64) -> u64 {
+    seed_of(run_seed, Stream::Episode, (u64::from(actor_id) << 40) | (k & ((1 << 40) - 1)))
+}
+
+pub struct Rollout {
+    layout: RowLayout,
+    venv: VecEnv,
+    noise: Vec<OuNoise>,
+    rng: StreamRng,
+    run_seed: u64,
+    actor_id: u32,
+    episodes_started: u64,
+    explore: bool,
+    /// Current s and o_1..o_N of each env, contiguous as in a row.
+    state: Vec<Vec<f32>>,
+    obs: Vec<Vec<f32>>,
+    acc: Vec<EpisodeAccumulator>,
+    actions: Vec<Action>,
+    raw: Vec<[f32; 3]>,
+    infos: Vec<StepInfo>,
+}
+
+impl Rollout {
+    pub fn new(c: &Config, layout: RowLayout, actor_id: u32, run_seed: u64, n_envs: usize) -> Rollout {
+        let d = layout.dims;
+        let mut r = Rollout {
+            venv: VecEnv::new(c, n_envs),
+            noise: (0..n_envs).map(|_| OuNoise::new(&c.noise, d.n_uavs * ACTION_DIM, c.episode.dt_s)).collect(),
+            rng: rng(run_seed, Stream::Exploration, u64::from(actor_id)),
+            run_seed,
+            actor_id,
+            episodes_started: 0,
+            explore: true,
+            state: vec![vec![0.0; d.state]; n_envs],
+            obs: vec![vec![0.0; d.n_uavs * d.obs]; n_envs],
+            acc: vec![EpisodeAccumulator::default(); n_envs],
+            actions: vec![Action::default(); n_envs * d.n_uavs],
+            raw: vec![[0.0; 3]; d.n_uavs],
+            infos: vec![StepInfo::default(); n_envs],
+            layout,
+        };
+        for e in 0..n_envs {
+            r.start_episode(e);
+        }
+        r
+    }
+
+    fn start_episode(&mut self, e: usize) {
+        let seed = train_episode_seed(self.run_seed, self.actor_id, self.episodes_started);
+        self.episodes_started += 1;
+        self.venv.reset(e, seed);
+        self.noise[e].reset();
+        self.acc[e] = EpisodeAccumulator::default();
+        let env = self.venv.env(e);
+        env.global_state(&mut self.state[e]);
+        env.observations(&mut self.obs[e]);
+    }
+
+    pub fn n_envs(&self) -> usize {
+        self.venv.len()
+    }
+
+    /// Exploration noise on or off (the learner turns it off after a configured episode).
+    pub fn set_explore(&mut self, on: bool) {
+        self.explore = on;
+    }
+
+    pub fn sigma(&self) -> f64 {
+        self.noise[0].sigma()
+    }
+
+    /// Steps every env once and writes its row into `rows` (n_envs × row len, any initial
+    /// content). Episodes that ended are pushed to `finished` and restarted.
+    pub fn step(&mut self, nets: &mut ActorNets, rows: &mut [f32], finished: &mut Vec<EpisodeStats>) {
+        let l = self.layout.clone();
+        let d = l.dims;
+        let n = d.n_uavs;
+        assert_eq!(rows.len(), self.venv.len() * l.len, "rows buffer");
+        for e in 0..self.venv.len() {
+            let row = &mut rows[e * l.len..(e + 1) * l.len];
+            for i in 0..n {
+                nets.act(i, &self.obs[e][i * d.obs..(i + 1) * d.obs], &mut self.raw[i]);
+            }
+            if self.explore {
+                let noise = self.noise[e].sample(&mut self.rng);
+                for i in 0..n {
+                    for k in 0..ACTION_DIM {
+                        self.raw[i][k] = (self.raw[i][k] + noise[i * ACTION_DIM + k] as f32).clamp(-1.0, 1.0);
+                    }
+                }
+            }
+            let limits = self.venv.env(e).limits;
+            for i in 0..n {
+                self.actions[e * n + i] = limits.from_tanh(self.raw[i]);
+                row[l.agent_action(i)].copy_from_slice(&self.raw[i]);
+            }
+            row[l.state.clone()].copy_from_slice(&self.state[e]);
+            row[l.obs.clone()].copy_from_slice(&self.obs[e]);
+        }
+        self.venv.step(&self.actions, &mut self.infos);
+        for e in 0..self.venv.len() {
+            let row = &mut rows[e * l.len..(e + 1) * l.len];
+            let env = self.venv.env(e);
+            for (i, r) in env.rewards().iter().enumerate() {
+                row[l.reward.start + i] = *r as f32;
+            }
+            env.global_state(&mut row[l.next_state.clone()]);
+            env.observations(&mut row[l.next_obs.clone()]);
+            row[l.done] = if self.infos[e].done { 1.0 } else { 0.0 };
+            self.acc[e].add(&self.infos[e]);
+            if self.infos[e].done {
+                finished.push(self.acc[e].finish());
+                self.start_episode(e);
+            } else {
+                self.state[e].copy_from_slice(&row[l.next_state.clone()]);
+                self.obs[e].copy_from_slice(&row[l.next_obs.clone()]);
+            }
+        }
+    }
+}

@@ -1,0 +1,86 @@
+//! `metrics.csv`: one row per finished episode, with the mean losses of the updates since the
+//! previous row.
+
+use crate::maddpg::UpdateStats;
+use std::io::Write;
+use std::path::Path;
+use uavnes_envsim::evaluation::EpisodeStats;
+
+/// Running sums between two metrics rows, and the episodes waiting to be logged.
+#[derive(Debug, Clone, Default)]
+pub struct Totals {
+    pub pending: Vec<(u32, EpisodeStats)>,
+    critic_loss: f64,
+    actor_loss: f64,
+    n: u64,
+    /// Exponential moving averages for the progress bar.
+    pub coverage_ema: f64,
+    pub reward_ema: f64,
+}
+
+impl Totals {
+    pub fn add_update(&mut self, s: &UpdateStats) {
+        let k = s.critic_loss.len().max(1) as f64;
+        self.critic_loss += s.critic_loss.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
+        self.actor_loss += s.actor_loss.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
+        self.n += 1;
+    }
+
+    fn take_losses(&mut self) -> (f64, f64) {
+        let out = if self.n == 0 {
+            (f64::NAN, f64::NAN)
+        } else {
+            (self.critic_loss / self.n as f64, self.actor_loss / self.n as f64)
+        };
+        self.critic_loss = 0.0;
+        self.actor_loss = 0.0;
+        self.n = 0;
+        out
+    }
+}
+
+pub struct MetricsWriter {
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+pub const HEADER: &str =
+    "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
+
+impl MetricsWriter {
+    /// Appends to an existing file (resume) or starts one with the header.
+    pub fn open(path: &Path) -> std::io::Result<MetricsWriter> {
+        let exists = path.exists();
+        let mut file = std::io::BufWriter::new(std::fs::OpenOptions::new().create(true).append(true).open(path)?);
+        if !exists {
+            writeln!(file, "{HEADER}")?;
+        }
+        Ok(MetricsWriter { file })
+    }
+
+    pub fn write(
+        &mut self,
+        episode: u64,
+        actor: u32,
+        e: &EpisodeStats,
+        totals: &mut Totals,
+        updates: u64,
+        wall_s: f64,
+    ) -> std::io::Result<()> {
+        let (cl, al) = totals.take_losses();
+        let a = 0.05;
+        if !e.coverage.is_nan() {
+            totals.coverage_ema = if episode == 1 { e.coverage } else { (1.0 - a) * totals.coverage_ema + a * e.coverage };
+        }
+        totals.reward_ema =
+            if episode == 1 { e.reward_per_step } else { (1.0 - a) * totals.reward_ema + a * e.reward_per_step };
+        writeln!(
+            self.file,
+            "{episode},{actor},{},{},{},{},{cl},{al},{updates},{wall_s:.3}",
+            e.reward_per_step, e.coverage, e.uav_energy_j, e.system_energy_j
+        )
+    }
+
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}

@@ -1,0 +1,198 @@
+//! The learner loop, independent of the transport: ingest rows under the rate limiter, update
+//! MADDPG, publish weights, log episodes, checkpoint.
+
+pub mod checkpoint;
+pub mod in_process;
+pub mod metrics;
+pub mod transport;
+
+use crate::maddpg::{Maddpg, UpdateStats, actor_shape};
+use crate::optim::lr_at;
+use crate::rate_limiter::RateLimiter;
+use crate::replay::{Replay, SampleBatch};
+use anyhow::Context;
+use metrics::{MetricsWriter, Totals};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use transport::{Sink, Transport, WeightsMsg};
+use uavnes_shared::config::OnFull;
+use uavnes_shared::nn::MlpShape;
+use uavnes_shared::streams::{Stream, StreamRng, rng};
+use uavnes_shared::{Config, Dims, RowLayout};
+
+/// Batches taken from the transport per receive call at most.
+const MAX_BATCHES_PER_RECEIVE: usize = 16;
+
+/// Counters that survive a resume.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Counters {
+    pub episodes: u64,
+    pub updates: u64,
+    pub rows_received: u64,
+    pub rows_dropped: u64,
+    pub weights_version: u64,
+    pub wall_s: f64,
+}
+
+pub struct Learner {
+    pub config: Config,
+    pub run_seed: u64,
+    pub layout: RowLayout,
+    pub maddpg: Maddpg,
+    pub replay: Replay,
+    pub limiter: RateLimiter,
+    pub counters: Counters,
+    pub run_dir: PathBuf,
+    sample_rng: StreamRng,
+    batch: SampleBatch,
+    priorities: Vec<f64>,
+    params: Vec<f32>,
+}
+
+impl Learner {
+    pub fn new(config: Config, run_seed: u64, run_dir: PathBuf) -> anyhow::Result<Learner> {
+        let layout = RowLayout::new(Dims::from_config(&config));
+        let maddpg = Maddpg::new(&config, layout.clone(), &mut rng(run_seed, Stream::Init, 0));
+        let replay = Replay::new(layout.len, &config.replay);
+        let b = config.maddpg.batch_size as usize;
+        let limiter = RateLimiter::new(&config.rate_limiter, b, config.replay.capacity as usize)
+            .context("rate limiter settings")?;
+        Ok(Learner {
+            batch: SampleBatch::with_capacity(b, layout.len),
+            sample_rng: rng(run_seed, Stream::Replay, 0),
+            config,
+            run_seed,
+            layout,
+            maddpg,
+            replay,
+            limiter,
+            counters: Counters::default(),
+            run_dir,
+            priorities: Vec::new(),
+            params: Vec::new(),
+        })
+    }
+
+    pub fn actor_shape(&self) -> MlpShape {
+        actor_shape(&self.config, self.layout.dims.obs)
+    }
+
+    fn explore(&self) -> bool {
+        self.counters.episodes < self.config.noise.off_after_episode
+    }
+
+    pub fn publish(&mut self, sink: &mut dyn Sink) -> anyhow::Result<()> {
+        self.counters.weights_version += 1;
+        self.maddpg.actor_params(&mut self.params);
+        sink.publish(WeightsMsg { version: self.counters.weights_version, params: &self.params, explore: self.explore() })?;
+        Ok(())
+    }
+
+    /// Trains until `target_episodes` episodes have finished in total, then checkpoints.
+    pub fn run(
+        &mut self,
+        transport: &mut dyn Transport,
+        target_episodes: u64,
+        mut progress: impl FnMut(&Learner, &Totals),
+    ) -> anyhow::Result<()> {
+        let mut metrics = MetricsWriter::open(&self.run_dir.join("metrics.csv"))?;
+        let start = Instant::now() - Duration::from_secs_f64(self.counters.wall_s);
+        let b = self.config.maddpg.batch_size as usize;
+        let on_full = self.config.rate_limiter.on_full;
+        let mut totals = Totals::default();
+        let mut last_checkpoint = self.counters.episodes;
+        self.publish(transport)?;
+        while self.counters.episodes < target_episodes {
+            let can_sample = self.limiter.can_sample(b);
+            let batch_rows = self.config.ipc.batch_rows as usize;
+            // Block: take only the batches the limiter lets in; the rest wait in the transport,
+            // which holds the actors back. Drop: take everything, drop what does not fit.
+            let max_batches = match on_full {
+                OnFull::Block => self.limiter.insertable(MAX_BATCHES_PER_RECEIVE * batch_rows) / batch_rows,
+                OnFull::Drop => MAX_BATCHES_PER_RECEIVE,
+            };
+            let can_insert = max_batches > 0;
+            if can_insert {
+                // Wait for data only when there is nothing else to do.
+                let timeout = if can_sample { Duration::ZERO } else { Duration::from_millis(100) };
+                let waited = Instant::now();
+                let replay = &mut self.replay;
+                let limiter = &mut self.limiter;
+                let counters = &mut self.counters;
+                let finished = &mut totals.pending;
+                let got = transport.receive(timeout, max_batches, &mut |meta, rows| {
+                    let n = rows.len() / replay.row_len();
+                    counters.rows_received += n as u64;
+                    let admit = match on_full {
+                        // A batch may exceed the announced size by a remainder: admit it whole.
+                        OnFull::Block => {
+                            limiter.insert(n);
+                            true
+                        }
+                        OnFull::Drop => limiter.try_insert(n),
+                    };
+                    if admit {
+                        // The learner's one copy: transport memory → replay ring.
+                        let _ = replay.insert(rows);
+                    } else {
+                        limiter.record_dropped(n);
+                        counters.rows_dropped += n as u64;
+                    }
+                    finished.extend(meta.episodes.iter().map(|e| (meta.actor_id, *e)));
+                })?;
+                if got == 0 && !can_sample {
+                    self.limiter.record_sample_blocked(waited.elapsed());
+                }
+            }
+            if self.limiter.can_sample(b) {
+                let t0 = Instant::now();
+                let stats = self.update_once()?;
+                totals.add_update(&stats);
+                if !can_insert {
+                    self.limiter.record_insert_blocked(t0.elapsed());
+                }
+                if self.counters.updates % u64::from(self.config.maddpg.updates_per_publish) == 0 {
+                    self.publish(transport)?;
+                }
+            }
+            // Episodes finished: log, schedule, checkpoint.
+            let pending = std::mem::take(&mut totals.pending);
+            for (actor, ep) in pending {
+                self.counters.episodes += 1;
+                self.counters.wall_s = start.elapsed().as_secs_f64();
+                metrics.write(self.counters.episodes, actor, &ep, &mut totals, self.counters.updates, self.counters.wall_s)?;
+                let e = self.counters.episodes;
+                let lr_a = lr_at(self.config.maddpg.actor_lr, &self.config.maddpg.lr_schedule, e);
+                let lr_c = lr_at(self.config.maddpg.critic_lr, &self.config.maddpg.lr_schedule, e);
+                self.maddpg.set_learning_rates(lr_a, lr_c);
+                if e == self.config.noise.off_after_episode {
+                    self.publish(transport)?;
+                }
+            }
+            if self.counters.episodes >= last_checkpoint + self.config.train.checkpoint_every_episodes {
+                last_checkpoint = self.counters.episodes;
+                self.checkpoint()?;
+            }
+            progress(self, &totals);
+        }
+        self.counters.wall_s = start.elapsed().as_secs_f64();
+        metrics.flush()?;
+        self.checkpoint()
+    }
+
+    fn update_once(&mut self) -> anyhow::Result<UpdateStats> {
+        let b = self.config.maddpg.batch_size as usize;
+        let progress = self.counters.episodes as f64 / self.config.train.episodes.max(1) as f64;
+        let beta = self.replay.beta_at(progress);
+        self.replay.sample(b, beta, &mut self.sample_rng, &mut self.batch)?;
+        self.limiter.sample(b);
+        let stats = self.maddpg.update(&self.batch, &mut self.priorities)?;
+        self.replay.update_priorities(&self.batch.keys, &self.priorities)?;
+        self.counters.updates += 1;
+        Ok(stats)
+    }
+
+    pub fn checkpoint(&self) -> anyhow::Result<()> {
+        checkpoint::save(&self.run_dir, self).with_context(|| format!("checkpoint in {}", self.run_dir.display()))
+    }
+}
