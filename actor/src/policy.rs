@@ -11,17 +11,30 @@ pub struct ActorNets {
 
 impl ActorNets {
     /// N networks of `shape`, parameters from `params` (N × n_params).
-    pub fn from_flat(shape: &MlpShape, n_agents: usize, params: &[f32], version: u64) -> Result<ActorNets, NnError> {
+    pub fn from_flat(
+        shape: &MlpShape,
+        n_agents: usize,
+        params: &[f32],
+        version: u64,
+    ) -> Result<ActorNets, NnError> {
         let per = shape.n_params();
         if params.len() != per * n_agents {
-            return Err(NnError::ParamCount { sizes: shape.sizes.clone(), expected: per * n_agents, got: params.len() });
+            return Err(NnError::ParamCount {
+                sizes: shape.sizes.clone(),
+                expected: per * n_agents,
+                got: params.len(),
+            });
         }
         let nets = params
             .chunks_exact(per)
             .map(|p| Mlp::from_params(shape.clone(), p.to_vec()))
             .collect::<Result<Vec<_>, _>>()?;
         let scratch = (0..n_agents).map(|_| Scratch::new(shape)).collect();
-        Ok(ActorNets { nets, scratch, version })
+        Ok(ActorNets {
+            nets,
+            scratch,
+            version,
+        })
     }
 
     /// Swaps in new parameters without allocating; refuses a wrong length.
@@ -29,7 +42,11 @@ impl ActorNets {
         let per = self.nets[0].n_params();
         if params.len() != per * self.nets.len() {
             let shape = self.nets[0].shape();
-            return Err(NnError::ParamCount { sizes: shape.sizes.clone(), expected: per * self.nets.len(), got: params.len() });
+            return Err(NnError::ParamCount {
+                sizes: shape.sizes.clone(),
+                expected: per * self.nets.len(),
+                got: params.len(),
+            });
         }
         for (net, p) in self.nets.iter_mut().zip(params.chunks_exact(per)) {
             net.params_mut().copy_from_slice(p);
@@ -62,7 +79,11 @@ pub struct Decentralised {
 
 impl Decentralised {
     pub fn new(nets: ActorNets, obs_dim: usize) -> Decentralised {
-        Decentralised { nets, obs: vec![0.0; obs_dim], raw: [0.0; 3] }
+        Decentralised {
+            nets,
+            obs: vec![0.0; obs_dim],
+            raw: [0.0; 3],
+        }
     }
 }
 

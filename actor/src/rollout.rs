@@ -13,7 +13,11 @@ use uavnes_shared::{Config, RowLayout};
 /// The training episode seed of an actor's `k`-th episode: disjoint across actors and from
 /// evaluation seeds (which start at 2^62).
 pub fn train_episode_seed(run_seed: u64, actor_id: u32, k: u64) -> u64 {
-    seed_of(run_seed, Stream::Episode, (u64::from(actor_id) << 40) | (k & ((1 << 40) - 1)))
+    seed_of(
+        run_seed,
+        Stream::Episode,
+        (u64::from(actor_id) << 40) | (k & ((1 << 40) - 1)),
+    )
 }
 
 pub struct Rollout {
@@ -35,11 +39,19 @@ pub struct Rollout {
 }
 
 impl Rollout {
-    pub fn new(c: &Config, layout: RowLayout, actor_id: u32, run_seed: u64, n_envs: usize) -> Rollout {
+    pub fn new(
+        c: &Config,
+        layout: RowLayout,
+        actor_id: u32,
+        run_seed: u64,
+        n_envs: usize,
+    ) -> Rollout {
         let d = layout.dims;
         let mut r = Rollout {
             venv: VecEnv::new(c, n_envs),
-            noise: (0..n_envs).map(|_| OuNoise::new(&c.noise, d.n_uavs * ACTION_DIM, c.episode.dt_s)).collect(),
+            noise: (0..n_envs)
+                .map(|_| OuNoise::new(&c.noise, d.n_uavs * ACTION_DIM, c.episode.dt_s))
+                .collect(),
             rng: rng(run_seed, Stream::Exploration, u64::from(actor_id)),
             run_seed,
             actor_id,
@@ -85,7 +97,12 @@ impl Rollout {
 
     /// Steps every env once and writes its row into `rows` (n_envs × row len, any initial
     /// content). Episodes that ended are pushed to `finished` and restarted.
-    pub fn step(&mut self, nets: &mut ActorNets, rows: &mut [f32], finished: &mut Vec<EpisodeStats>) {
+    pub fn step(
+        &mut self,
+        nets: &mut ActorNets,
+        rows: &mut [f32],
+        finished: &mut Vec<EpisodeStats>,
+    ) {
         let l = self.layout.clone();
         let d = l.dims;
         let n = d.n_uavs;
@@ -93,13 +110,18 @@ impl Rollout {
         for e in 0..self.venv.len() {
             let row = &mut rows[e * l.len..(e + 1) * l.len];
             for i in 0..n {
-                nets.act(i, &self.obs[e][i * d.obs..(i + 1) * d.obs], &mut self.raw[i]);
+                nets.act(
+                    i,
+                    &self.obs[e][i * d.obs..(i + 1) * d.obs],
+                    &mut self.raw[i],
+                );
             }
             if self.explore {
                 let noise = self.noise[e].sample(&mut self.rng);
                 for i in 0..n {
                     for k in 0..ACTION_DIM {
-                        self.raw[i][k] = (self.raw[i][k] + noise[i * ACTION_DIM + k] as f32).clamp(-1.0, 1.0);
+                        self.raw[i][k] =
+                            (self.raw[i][k] + noise[i * ACTION_DIM + k] as f32).clamp(-1.0, 1.0);
                     }
                 }
             }

@@ -9,9 +9,18 @@ use uavnes_shared::Config;
 
 fn actions() -> [Action; 3] {
     [
-        Action { v_mps: [12.0, -5.0], power_w: 0.6 },
-        Action { v_mps: [-20.0, 3.0], power_w: 0.9 },
-        Action { v_mps: [0.0, 15.0], power_w: 0.4 },
+        Action {
+            v_mps: [12.0, -5.0],
+            power_w: 0.6,
+        },
+        Action {
+            v_mps: [-20.0, 3.0],
+            power_w: 0.9,
+        },
+        Action {
+            v_mps: [0.0, 15.0],
+            power_w: 0.4,
+        },
     ]
 }
 
@@ -45,7 +54,9 @@ fn benches(c: &mut Criterion) {
     let mut greedy = Greedy::new(&cfg);
     greedy.reset(&env, 0);
     let mut out = [Action::default(); 3];
-    g.bench_function("greedy_decision", |b| b.iter(|| greedy.act(black_box(&env), &mut out)));
+    g.bench_function("greedy_decision", |b| {
+        b.iter(|| greedy.act(black_box(&env), &mut out))
+    });
     g.finish();
 
     let mut g = c.benchmark_group("vec_env");

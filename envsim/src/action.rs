@@ -23,7 +23,10 @@ impl Limits {
     /// Actor output a ∈ [−1, 1]³ → (a_x·v_max, a_y·v_max, (a_P + 1)/2·P_max).
     pub fn from_tanh(&self, a: [f32; 3]) -> Action {
         Action {
-            v_mps: [f64::from(a[0]) * self.v_max_mps, f64::from(a[1]) * self.v_max_mps],
+            v_mps: [
+                f64::from(a[0]) * self.v_max_mps,
+                f64::from(a[1]) * self.v_max_mps,
+            ],
             power_w: (f64::from(a[2]) + 1.0) / 2.0 * self.p_max_w,
         }
     }
@@ -56,7 +59,11 @@ impl Limits {
             *p = finite_or_zero(*p).clamp(0.0, self.p_max_w);
         }
         let sum: f64 = powers_w.iter().sum();
-        let scale = if sum > self.sum_power_cap_w { self.sum_power_cap_w / sum } else { 1.0 };
+        let scale = if sum > self.sum_power_cap_w {
+            self.sum_power_cap_w / sum
+        } else {
+            1.0
+        };
         if scale < 1.0 {
             powers_w.iter_mut().for_each(|p| *p *= scale);
         }

@@ -29,12 +29,14 @@ impl SectorAntenna {
 
     /// A_V(θ) attenuation = min(12 ((θ − θ_tilt)/θ3dB)², A_max), dB, θ below the horizon.
     pub fn vertical_attenuation_db(&self, elevation_deg: f64) -> f64 {
-        (12.0 * ((elevation_deg - self.tilt_deg) / self.v3db_deg).powi(2)).min(self.max_attenuation_db)
+        (12.0 * ((elevation_deg - self.tilt_deg) / self.v3db_deg).powi(2))
+            .min(self.max_attenuation_db)
     }
 
     /// G = G_peak − min(A_H + A_V, A_max), dBi.
     pub fn gain_dbi(&self, off_boresight_deg: f64, elevation_deg: f64) -> f64 {
-        let a = self.horizontal_attenuation_db(off_boresight_deg) + self.vertical_attenuation_db(elevation_deg);
+        let a = self.horizontal_attenuation_db(off_boresight_deg)
+            + self.vertical_attenuation_db(elevation_deg);
         self.peak_gain_dbi - a.min(self.max_attenuation_db)
     }
 }

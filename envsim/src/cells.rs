@@ -10,7 +10,9 @@ pub enum CellState {
     Active,
     Asleep,
     /// Woken, serving again after `steps_left` more steps (T_react).
-    Waking { steps_left: u32 },
+    Waking {
+        steps_left: u32,
+    },
     Failed,
 }
 
@@ -76,11 +78,14 @@ impl CellProcess {
         let outage = rng.random::<f64>() < self.outage_probability;
         let site = rng.random_range(0..n_sites);
         let at_step = rng.random_range(0..(steps / 2).max(1));
-        self.outage = (outage && self.mode == CellMode::EnergySaving).then_some(Outage { site, at_step });
+        self.outage =
+            (outage && self.mode == CellMode::EnergySaving).then_some(Outage { site, at_step });
         for (k, s) in self.states.iter_mut().enumerate() {
             *s = match self.mode {
                 CellMode::AllOn => CellState::Active,
-                CellMode::EnergySaving if forecast_mbps[k] < self.sleep_threshold_mbps => CellState::Asleep,
+                CellMode::EnergySaving if forecast_mbps[k] < self.sleep_threshold_mbps => {
+                    CellState::Asleep
+                }
                 CellMode::EnergySaving => CellState::Active,
             };
         }
@@ -104,7 +109,9 @@ impl CellProcess {
                         self.over_threshold_steps[k] = 0;
                     }
                     if self.over_threshold_steps[k] >= self.wake_after_steps {
-                        self.states[k] = CellState::Waking { steps_left: self.reactivation_steps };
+                        self.states[k] = CellState::Waking {
+                            steps_left: self.reactivation_steps,
+                        };
                         self.changed = true;
                     }
                 }
@@ -113,7 +120,9 @@ impl CellProcess {
                         self.changed = true;
                         CellState::Active
                     } else {
-                        CellState::Waking { steps_left: steps_left - 1 }
+                        CellState::Waking {
+                            steps_left: steps_left - 1,
+                        }
                     };
                 }
                 CellState::Active | CellState::Failed => {}

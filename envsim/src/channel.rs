@@ -81,7 +81,9 @@ impl ChannelModel {
             shadowing_sigma_db: ch.shadowing_sigma_db,
             gbs_power_w: dbm_to_w(ch.gbs_power_dbm),
             bandwidth_hz: ch.bandwidth_hz,
-            noise_w: dbm_to_w(ch.noise_psd_dbm_hz + lin_to_db(ch.bandwidth_hz) + ch.noise_figure_db),
+            noise_w: dbm_to_w(
+                ch.noise_psd_dbm_hz + lin_to_db(ch.bandwidth_hz) + ch.noise_figure_db,
+            ),
             cell_capacity_mbps: ch.cell_capacity_mbps,
         }
     }
@@ -124,7 +126,9 @@ impl ChannelModel {
     pub fn gbs_gain_lin(&self, site: Xy, boresight_deg: f64, user: Xy) -> f64 {
         let d = self.gbs_distance_m(site, user);
         let off = wrap_deg(azimuth_deg(site, user) - boresight_deg);
-        let elevation_deg = (self.bs_height_m - self.user_height_m).atan2(d).to_degrees();
+        let elevation_deg = (self.bs_height_m - self.user_height_m)
+            .atan2(d)
+            .to_degrees();
         let pl_db = self.gbs_pathloss_intercept_db + self.gbs_pathloss_slope_db * d.log10();
         db_to_lin(self.antenna.gain_dbi(off, elevation_deg) - pl_db)
     }

@@ -75,7 +75,8 @@ pub fn rotary_wing_power_w(v: f64) -> f64 {
     use rotary::*;
     let blade = P0_W * (1.0 + 3.0 * v * v / (U_TIP_MPS * U_TIP_MPS));
     let v04 = V0_MPS.powi(4);
-    let induced = PI_W * ((1.0 + v.powi(4) / (4.0 * v04)).sqrt() - v * v / (2.0 * V0_MPS * V0_MPS)).sqrt();
+    let induced =
+        PI_W * ((1.0 + v.powi(4) / (4.0 * v04)).sqrt() - v * v / (2.0 * V0_MPS * V0_MPS)).sqrt();
     let parasite = 0.5 * D0 * RHO * S * A_M2 * v.powi(3);
     blade + induced + parasite
 }
@@ -125,6 +126,9 @@ mod tests {
         let m = UavEnergyModel::new(&c);
         let zeng = rotary_wing_power_w(20.0);
         assert!((m.propulsion_j(20.0) - 179.0).abs() < 1e-9);
-        assert!((m.propulsion_j(20.0) - zeng).abs() / zeng < 0.02, "zeng {zeng}");
+        assert!(
+            (m.propulsion_j(20.0) - zeng).abs() / zeng < 0.02,
+            "zeng {zeng}"
+        );
     }
 }

@@ -191,10 +191,16 @@ impl Env {
         self.t = 0;
         self.mean_channel = false;
         let mut place = sub_rng(seed, EpisodeStream::Placement);
-        place_users(&self.users_cfg, &self.layout.area, &mut place, &mut self.users_xy_m);
+        place_users(
+            &self.users_cfg,
+            &self.layout.area,
+            &mut place,
+            &mut self.users_xy_m,
+        );
         let m = self.users_xy_m.len();
         self.home_cell.clear();
-        self.home_cell.extend(self.users_xy_m.iter().map(|p| self.layout.home_cell(*p)));
+        self.home_cell
+            .extend(self.users_xy_m.iter().map(|p| self.layout.home_cell(*p)));
         // Shadowing: one draw per (user, site), shared by the site's sectors.
         let k = self.layout.n_cells();
         let per_site = self.layout.sectors_per_site();
@@ -205,7 +211,11 @@ impl Env {
                 let shadow = self.channel.shadowing_factor(&mut place);
                 for sector in 0..per_site {
                     let cell = &self.layout.cells[site * per_site + sector];
-                    let g = self.channel.gbs_gain_lin(self.layout.sites_xy_m[site], cell.boresight_deg, u);
+                    let g = self.channel.gbs_gain_lin(
+                        self.layout.sites_xy_m[site],
+                        cell.boresight_deg,
+                        u,
+                    );
                     self.gbs_rx_w.push(self.channel.gbs_power_w * g * shadow);
                 }
             }
@@ -219,7 +229,8 @@ impl Env {
             self.cell_demand_mbps[self.home_cell[j]] += self.traffic.forecast_mbps(j);
         }
         self.rng_cells = sub_rng(seed, EpisodeStream::Cells);
-        self.cells.reset(&self.cell_demand_mbps, self.steps, &mut self.rng_cells);
+        self.cells
+            .reset(&self.cell_demand_mbps, self.steps, &mut self.rng_cells);
         let mut start = sub_rng(seed, EpisodeStream::UavStart);
         for i in 0..self.uav_xy_m.len() {
             self.uav_xy_m[i] = uniform_in(&self.layout.area, &mut start);
@@ -239,12 +250,18 @@ impl Env {
         self.home_cell.clear();
         match &s.home_cells {
             Some(h) => self.home_cell.extend_from_slice(h),
-            None => self.home_cell.extend(s.users_xy_m.iter().map(|p| self.layout.home_cell(*p))),
+            None => self
+                .home_cell
+                .extend(s.users_xy_m.iter().map(|p| self.layout.home_cell(*p))),
         }
         self.gbs_rx_w.clear();
         for u in &self.users_xy_m {
             for cell in &self.layout.cells {
-                let g = self.channel.gbs_gain_lin(self.layout.sites_xy_m[cell.site], cell.boresight_deg, *u);
+                let g = self.channel.gbs_gain_lin(
+                    self.layout.sites_xy_m[cell.site],
+                    cell.boresight_deg,
+                    *u,
+                );
                 self.gbs_rx_w.push(self.channel.gbs_power_w * g);
             }
         }
@@ -280,18 +297,27 @@ impl Env {
                 continue;
             }
             for _ in 0..n {
-                let f = if self.mean_channel { 1.0 } else { self.channel.rician_power(&mut self.rng_fading) };
+                let f = if self.mean_channel {
+                    1.0
+                } else {
+                    self.channel.rician_power(&mut self.rng_fading)
+                };
                 self.links.fading.push(f);
             }
             let rx = &self.gbs_rx_w[j * k..(j + 1) * k];
             let mut interference = 0.0;
             for l in 0..k {
                 if states[l].is_active() {
-                    let h2 = if self.mean_channel { 1.0 } else { ChannelModel::rayleigh_power(&mut self.rng_fading) };
+                    let h2 = if self.mean_channel {
+                        1.0
+                    } else {
+                        ChannelModel::rayleigh_power(&mut self.rng_fading)
+                    };
                     interference += self.cell_load[l] * rx[l] * h2;
                 }
             }
-            self.links.push_user(j as u32, self.users_xy_m[j], demand[j], interference);
+            self.links
+                .push_user(j as u32, self.users_xy_m[j], demand[j], interference);
         }
         // The UAV gains are computed where they are needed: at the positions after the next
         // move (in `step`), or at candidate positions by a policy that searches (Greedy).
@@ -309,7 +335,8 @@ impl Env {
         }
         self.limits.cap_powers(&mut self.uav_power_w);
         self.links.set_positions(&self.channel, &self.uav_xy_m);
-        self.links.evaluate(&self.channel, &self.uav_power_w, &mut self.coverage);
+        self.links
+            .evaluate(&self.channel, &self.uav_power_w, &mut self.coverage);
 
         let s = self.links.len();
         let mut info = StepInfo {
@@ -319,8 +346,11 @@ impl Env {
         };
         for i in 0..n {
             self.c_per_uav[i] = coverage_fraction(self.coverage.covered_per_uav[i], s);
-            let e = self.uav_energy.energy_j(self.speeds_mps[i], self.uav_power_w[i]);
-            self.rewards[i] = self.w_coverage * self.c_per_uav[i] - self.w_energy * e / self.e_max_j;
+            let e = self
+                .uav_energy
+                .energy_j(self.speeds_mps[i], self.uav_power_w[i]);
+            self.rewards[i] =
+                self.w_coverage * self.c_per_uav[i] - self.w_energy * e / self.e_max_j;
             info.coverage += self.c_per_uav[i];
             info.uav_energy_j += e;
             info.mean_reward += self.rewards[i] / n as f64;
@@ -348,7 +378,11 @@ impl Env {
         let mut all_on = 0.0;
         for (s, load) in self.cells.states().iter().zip(&self.cell_load) {
             let active = self.gbs_power.active_w(*load);
-            gbs += if s.is_active() { active } else { self.gbs_power.inactive_w() };
+            gbs += if s.is_active() {
+                active
+            } else {
+                self.gbs_power.inactive_w()
+            };
             all_on += active;
         }
         (gbs * self.dt_s, all_on * self.dt_s)

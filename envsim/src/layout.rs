@@ -61,11 +61,14 @@ impl Layout {
             .iter()
             .enumerate()
             .flat_map(|(site, _)| {
-                c.boresights_deg.iter().enumerate().map(move |(sector, &b)| Cell {
-                    site,
-                    sector,
-                    boresight_deg: b,
-                })
+                c.boresights_deg
+                    .iter()
+                    .enumerate()
+                    .map(move |(sector, &b)| Cell {
+                        site,
+                        sector,
+                        boresight_deg: b,
+                    })
             })
             .collect();
         // The sites' bounding box widened by the hexagon circumradius ISD/√3.
@@ -80,7 +83,12 @@ impl Layout {
             y_hi_m: fold(f64::max, f64::NEG_INFINITY, 1) + margin,
         };
         let half_width_m = area.width_m().max(area.height_m()) / 2.0;
-        Layout { sites_xy_m, cells, area, half_width_m }
+        Layout {
+            sites_xy_m,
+            cells,
+            area,
+            half_width_m,
+        }
     }
 
     pub fn n_cells(&self) -> usize {
@@ -177,7 +185,10 @@ mod tests {
                 .filter(|(j, _)| *j != i)
                 .map(|(_, b)| distance_m(*a, *b))
                 .fold(f64::INFINITY, f64::min);
-            assert!((nearest - 500.0).abs() < 1e-6, "site {i} nearest neighbour {nearest}");
+            assert!(
+                (nearest - 500.0).abs() < 1e-6,
+                "site {i} nearest neighbour {nearest}"
+            );
         }
     }
 

@@ -2,6 +2,9 @@
 //! (SCENARIO.md; the paper's sections II–III), its baseline policies and their evaluation.
 //! No learning here; everything is deterministic for a seed.
 
+// Numeric code indexes several parallel arrays by one index; iterator zips would obscure it.
+#![allow(clippy::needless_range_loop)]
+
 pub mod action;
 pub mod antenna;
 pub mod baselines;

@@ -131,5 +131,9 @@ impl Links {
 
 /// C_i = covered users associated with UAV i / all sleeping-cell users (0 when there are none).
 pub fn coverage_fraction(covered: u32, n_sleeping: usize) -> f64 {
-    if n_sleeping == 0 { 0.0 } else { f64::from(covered) / n_sleeping as f64 }
+    if n_sleeping == 0 {
+        0.0
+    } else {
+        f64::from(covered) / n_sleeping as f64
+    }
 }

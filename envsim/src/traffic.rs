@@ -12,7 +12,12 @@ pub enum ClassProcess {
     LogNormal { mean_mbps: f64, sigma: f64 },
     /// `on_mbps` while ON, `off_mbps` while OFF, P(ON→OFF) = p_off, P(OFF→ON) = p_on;
     /// stationary mean = π_on·on + (1 − π_on)·off = the class mean.
-    OnOff { on_mbps: f64, off_mbps: f64, p_on: f64, p_off: f64 },
+    OnOff {
+        on_mbps: f64,
+        off_mbps: f64,
+        p_on: f64,
+        p_off: f64,
+    },
 }
 
 impl ClassProcess {
@@ -29,7 +34,12 @@ impl ClassProcess {
                 let p_off = 1.0 / c.mean_on_steps.unwrap_or(1.0).max(1.0);
                 // Stationary π_on = p_on / (p_on + p_off).
                 let p_on = (pi_on * p_off / (1.0 - pi_on)).min(1.0);
-                ClassProcess::OnOff { on_mbps: on, off_mbps: off, p_on, p_off }
+                ClassProcess::OnOff {
+                    on_mbps: on,
+                    off_mbps: off,
+                    p_on,
+                    p_off,
+                }
             }
         }
     }
@@ -97,7 +107,11 @@ impl Traffic {
         self.demand_mbps.clear();
         for _ in 0..n_users {
             let u: f64 = rng.random();
-            let k = self.shares_cdf.iter().position(|&c| u < c).unwrap_or(self.classes.len() - 1);
+            let k = self
+                .shares_cdf
+                .iter()
+                .position(|&c| u < c)
+                .unwrap_or(self.classes.len() - 1);
             self.class_of.push(k as u8);
             let on = rng.random::<f64>() < self.classes[k].pi_on();
             self.on.push(on);
@@ -111,7 +125,8 @@ impl Traffic {
     /// Advances every user's class chain and surge chain by one step.
     pub fn step<R: Rng>(&mut self, rng: &mut R) {
         for j in 0..self.class_of.len() {
-            if let ClassProcess::OnOff { p_on, p_off, .. } = self.classes[self.class_of[j] as usize] {
+            if let ClassProcess::OnOff { p_on, p_off, .. } = self.classes[self.class_of[j] as usize]
+            {
                 let u: f64 = rng.random();
                 self.on[j] = if self.on[j] { u >= p_off } else { u < p_on };
             }
@@ -122,7 +137,8 @@ impl Traffic {
                 }
             } else if rng.random::<f64>() < self.surge_probability {
                 self.surge_left[j] = rng.random_range(self.surge_steps.0..=self.surge_steps.1);
-                self.surge_factor_now[j] = rng.random_range(self.surge_factor.0..=self.surge_factor.1);
+                self.surge_factor_now[j] =
+                    rng.random_range(self.surge_factor.0..=self.surge_factor.1);
             }
         }
         self.draw_demands(rng);
@@ -135,7 +151,9 @@ impl Traffic {
                     let z: f64 = StandardNormal.sample(rng);
                     mean_mbps * (sigma * z - 0.5 * sigma * sigma).exp()
                 }
-                ClassProcess::OnOff { on_mbps, off_mbps, .. } => {
+                ClassProcess::OnOff {
+                    on_mbps, off_mbps, ..
+                } => {
                     if self.on[j] {
                         on_mbps
                     } else {

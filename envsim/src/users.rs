@@ -10,7 +10,11 @@ use uavnes_shared::config;
 pub fn place_users<R: Rng>(c: &config::Users, area: &Area, rng: &mut R, out: &mut Vec<Xy>) {
     out.clear();
     let m = c.count as usize;
-    let n_hot = if c.hotspots == 0 { 0 } else { (c.hotspot_fraction * m as f64).round() as usize };
+    let n_hot = if c.hotspots == 0 {
+        0
+    } else {
+        (c.hotspot_fraction * m as f64).round() as usize
+    };
     let margin = (2.0 * c.hotspot_sigma_m).min(area.width_m().min(area.height_m()) / 4.0);
     let centres: Vec<Xy> = (0..c.hotspots)
         .map(|_| {
@@ -25,7 +29,10 @@ pub fn place_users<R: Rng>(c: &config::Users, area: &Area, rng: &mut R, out: &mu
             let c0 = centres[j % centres.len()];
             let dx: f64 = StandardNormal.sample(rng);
             let dy: f64 = StandardNormal.sample(rng);
-            area.clamp([c0[0] + c.hotspot_sigma_m * dx, c0[1] + c.hotspot_sigma_m * dy])
+            area.clamp([
+                c0[0] + c.hotspot_sigma_m * dx,
+                c0[1] + c.hotspot_sigma_m * dy,
+            ])
         } else {
             uniform_in(area, rng)
         };

@@ -18,7 +18,11 @@ fn load(name: &str) -> Value {
 
 /// |got − expected| ≤ rel·|expected| + abs, abs = 0 for `_W`, `_bps`, `_lin` fields.
 fn close(field: &str, got: f64, expected: f64, rel: f64, abs: f64) {
-    let abs = if field.ends_with("_W") || field.ends_with("_bps") || field.ends_with("_lin") { 0.0 } else { abs };
+    let abs = if field.ends_with("_W") || field.ends_with("_bps") || field.ends_with("_lin") {
+        0.0
+    } else {
+        abs
+    };
     assert!(
         (got - expected).abs() <= rel * expected.abs() + abs,
         "{field}: got {got:e}, expected {expected:e} (diff {:e})",
@@ -27,7 +31,15 @@ fn close(field: &str, got: f64, expected: f64, rel: f64, abs: f64) {
 }
 
 fn check(field: &str, got: f64, expected: &Value) {
-    close(field, got, expected.as_f64().unwrap_or_else(|| panic!("{field} not a number")), 1e-6, 1e-9);
+    close(
+        field,
+        got,
+        expected
+            .as_f64()
+            .unwrap_or_else(|| panic!("{field} not a number")),
+        1e-6,
+        1e-9,
+    );
 }
 
 fn f(v: &Value) -> f64 {
@@ -67,10 +79,26 @@ fn a2g_gain() {
         check("elevation_deg", elevation, &e["elevation_deg"]);
         check("p_los", ch.p_los(elevation), &e["p_los"]);
         check("eta_db", ch.eta_db(elevation), &e["eta_db"]);
-        check("w_without_excess_lin", plain.a2g_gain_lin(r), &e["w_without_excess_lin"]);
-        check("w_without_excess_db", lin_to_db(plain.a2g_gain_lin(r)), &e["w_without_excess_db"]);
-        check("w_with_excess_lin", ch.a2g_gain_lin(r), &e["w_with_excess_lin"]);
-        check("w_with_excess_db", lin_to_db(ch.a2g_gain_lin(r)), &e["w_with_excess_db"]);
+        check(
+            "w_without_excess_lin",
+            plain.a2g_gain_lin(r),
+            &e["w_without_excess_lin"],
+        );
+        check(
+            "w_without_excess_db",
+            lin_to_db(plain.a2g_gain_lin(r)),
+            &e["w_without_excess_db"],
+        );
+        check(
+            "w_with_excess_lin",
+            ch.a2g_gain_lin(r),
+            &e["w_with_excess_lin"],
+        );
+        check(
+            "w_with_excess_db",
+            lin_to_db(ch.a2g_gain_lin(r)),
+            &e["w_with_excess_db"],
+        );
     }
 }
 
@@ -91,15 +119,29 @@ fn gbs_gain() {
         let u = xy(&i["user_xy_m"]);
         let d_used = ch.gbs_distance_m(site, u);
         let off = wrap_deg(azimuth_deg(site, u) - cell.boresight_deg);
-        let elev = (ch.bs_height_m - ch.user_height_m).atan2(d_used).to_degrees();
+        let elev = (ch.bs_height_m - ch.user_height_m)
+            .atan2(d_used)
+            .to_degrees();
         check("d_2d_m", distance_m(site, u), &e["d_2d_m"]);
         check("d_used_m", d_used, &e["d_used_m"]);
         check("azimuth_deg", azimuth_deg(site, u), &e["azimuth_deg"]);
         check("off_boresight_deg", off, &e["off_boresight_deg"]);
-        check("a_h_db", ch.antenna.horizontal_attenuation_db(off), &e["a_h_db"]);
+        check(
+            "a_h_db",
+            ch.antenna.horizontal_attenuation_db(off),
+            &e["a_h_db"],
+        );
         check("elevation_deg", elev, &e["elevation_deg"]);
-        check("a_v_db", ch.antenna.vertical_attenuation_db(elev), &e["a_v_db"]);
-        check("antenna_gain_dbi", ch.antenna.gain_dbi(off, elev), &e["antenna_gain_dbi"]);
+        check(
+            "a_v_db",
+            ch.antenna.vertical_attenuation_db(elev),
+            &e["a_v_db"],
+        );
+        check(
+            "antenna_gain_dbi",
+            ch.antenna.gain_dbi(off, elev),
+            &e["antenna_gain_dbi"],
+        );
         let g = ch.gbs_gain_lin(site, cell.boresight_deg, u);
         check("gain_db", lin_to_db(g), &e["gain_db"]);
         check("gain_lin", g, &e["gain_lin"]);
@@ -136,9 +178,21 @@ fn layout_and_home_cells() {
         let e = &u["expected"];
         let site = layout.nearest_site(p);
         assert_eq!(site as u64, e["nearest_site"].as_u64().unwrap(), "{p:?}");
-        check("site_distance_m", distance_m(p, layout.sites_xy_m[site]), &e["site_distance_m"]);
-        check("azimuth_from_site_deg", azimuth_deg(layout.sites_xy_m[site], p), &e["azimuth_from_site_deg"]);
-        assert_eq!(layout.home_cell(p) as u64, e["home_cell"].as_u64().unwrap(), "user at {p:?}");
+        check(
+            "site_distance_m",
+            distance_m(p, layout.sites_xy_m[site]),
+            &e["site_distance_m"],
+        );
+        check(
+            "azimuth_from_site_deg",
+            azimuth_deg(layout.sites_xy_m[site], p),
+            &e["azimuth_from_site_deg"],
+        );
+        assert_eq!(
+            layout.home_cell(p) as u64,
+            e["home_cell"].as_u64().unwrap(),
+            "user at {p:?}"
+        );
     }
 }
 
@@ -148,28 +202,55 @@ fn radio_case(name: &str) {
     check("noise_W", ch.noise_w, &v["constants"]["noise_W"]);
     let input = &v["input"];
     let e = &v["expected"];
-    let states: Vec<CellState> =
-        input["cell_states"].as_array().unwrap().iter().map(|s| state_of(s.as_i64().unwrap())).collect();
-    let loads: Vec<f64> = input["cell_demand_mbps"].as_array().unwrap().iter().map(|d| ch.load(f(d))).collect();
+    let states: Vec<CellState> = input["cell_states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| state_of(s.as_i64().unwrap()))
+        .collect();
+    let loads: Vec<f64> = input["cell_demand_mbps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| ch.load(f(d)))
+        .collect();
     for (k, l) in loads.iter().enumerate() {
         check("cell_load", *l, &e["cell_load"][k]);
     }
     let n = c.uav.count as usize;
-    let limits = Limits { v_max_mps: c.uav.v_max_mps, p_max_w: c.uav.p_max_w, sum_power_cap_w: 0.75 * n as f64 };
-    let mut powers: Vec<f64> = input["uav_power_requested_W"].as_array().unwrap().iter().map(f).collect();
+    let limits = Limits {
+        v_max_mps: c.uav.v_max_mps,
+        p_max_w: c.uav.p_max_w,
+        sum_power_cap_w: 0.75 * n as f64,
+    };
+    let mut powers: Vec<f64> = input["uav_power_requested_W"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(f)
+        .collect();
     let scale = limits.cap_powers(&mut powers);
     check("power_scale_factor", scale, &e["power_scale_factor"]);
     for (i, p) in powers.iter().enumerate() {
         check("uav_power_used_W", *p, &e["uav_power_used_W"][i]);
     }
-    let uav_xy: Vec<Xy> = input["uav_xy_m"].as_array().unwrap().iter().map(xy).collect();
+    let uav_xy: Vec<Xy> = input["uav_xy_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(xy)
+        .collect();
     let users = input["users"].as_array().unwrap();
     let mut links = Links::default();
     links.clear(n);
     for (idx, u) in users.iter().enumerate() {
         let p = xy(&u["xy_m"]);
         let home = layout.home_cell(p);
-        assert_eq!(home as u64, e["home_cells"][idx].as_u64().unwrap(), "home cell of user {idx}");
+        assert_eq!(
+            home as u64,
+            e["home_cells"][idx].as_u64().unwrap(),
+            "home cell of user {idx}"
+        );
         let needs = !states[home].is_active();
         assert_eq!(needs, e["needs_service"][idx].as_bool().unwrap());
         if !needs {
@@ -178,15 +259,26 @@ fn radio_case(name: &str) {
         let mut interference = 0.0;
         for (k, cell) in layout.cells.iter().enumerate() {
             if states[k].is_active() {
-                interference +=
-                    loads[k] * ch.gbs_power_w * ch.gbs_gain_lin(layout.sites_xy_m[cell.site], cell.boresight_deg, p);
+                interference += loads[k]
+                    * ch.gbs_power_w
+                    * ch.gbs_gain_lin(layout.sites_xy_m[cell.site], cell.boresight_deg, p);
             }
         }
         links.fading.extend(std::iter::repeat_n(1.0, n));
-        links.push_user(u["user"].as_u64().unwrap() as u32, p, f(&u["demand_mbps"]), interference);
+        links.push_user(
+            u["user"].as_u64().unwrap() as u32,
+            p,
+            f(&u["demand_mbps"]),
+            interference,
+        );
     }
     let sleeping: Vec<u64> = links.users.iter().map(|&u| u64::from(u)).collect();
-    let want: Vec<u64> = e["sleeping_cell_users"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+    let want: Vec<u64> = e["sleeping_cell_users"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect();
     assert_eq!(sleeping, want);
     links.set_positions(&ch, &uav_xy);
     for link in e["links"].as_array().unwrap() {
@@ -194,7 +286,11 @@ fn radio_case(name: &str) {
         let user = link["user"].as_u64().unwrap() as u32;
         let s = links.users.iter().position(|&u| u == user).unwrap();
         check("w_lin", links.gain[s * n + i], &link["w_lin"]);
-        check("interference_gbs_W", links.gbs_interference_w[s], &link["interference_gbs_W"]);
+        check(
+            "interference_gbs_W",
+            links.gbs_interference_w[s],
+            &link["interference_gbs_W"],
+        );
         let sinr = links.sinr(&ch, &powers, s, i);
         check("sinr_lin", sinr, &link["sinr_lin"]);
         check("rate_bps", ch.rate_bps(sinr), &link["rate_bps"]);
@@ -204,12 +300,25 @@ fn radio_case(name: &str) {
     for u in e["users"].as_array().unwrap() {
         let user = u["user"].as_u64().unwrap() as u32;
         let s = links.users.iter().position(|&x| x == user).unwrap();
-        assert_eq!(u64::from(cov.uav_of[s]), u["associated_uav"].as_u64().unwrap(), "association of user {user}");
+        assert_eq!(
+            u64::from(cov.uav_of[s]),
+            u["associated_uav"].as_u64().unwrap(),
+            "association of user {user}"
+        );
         check("best_rate_bps", cov.best_rate_bps[s], &u["best_rate_bps"]);
-        assert_eq!(cov.covered[s], u["covered"].as_bool().unwrap(), "coverage of user {user}");
+        assert_eq!(
+            cov.covered[s],
+            u["covered"].as_bool().unwrap(),
+            "coverage of user {user}"
+        );
     }
     let counts: Vec<u64> = cov.covered_per_uav.iter().map(|&x| u64::from(x)).collect();
-    let want: Vec<u64> = e["covered_count_per_uav"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+    let want: Vec<u64> = e["covered_count_per_uav"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect();
     assert_eq!(counts, want);
     assert_eq!(links.len() as u64, e["S"].as_u64().unwrap());
     let mut total = 0.0;
@@ -247,7 +356,11 @@ fn energy_and_clipping() {
     let c = Config::default_scenario();
     let layout = Layout::new(&c.layout);
     let model = UavEnergyModel::new(&c);
-    let limits = Limits { v_max_mps: 20.0, p_max_w: 1.0, sum_power_cap_w: 2.25 };
+    let limits = Limits {
+        v_max_mps: 20.0,
+        p_max_w: 1.0,
+        sum_power_cap_w: 2.25,
+    };
     check("E_max_J", model.e_max_j(), &v["E_max_J"]);
     for fleet in v["fleet_steps"].as_array().unwrap() {
         let i = &fleet["input"];
@@ -260,7 +373,11 @@ fn energy_and_clipping() {
             let v_req = xy(&i["velocity_mps"][k]);
             let v_clip = limits.clip_velocity(v_req);
             let speed = v_clip[0].hypot(v_clip[1]);
-            check("speed_requested_mps", v_req[0].hypot(v_req[1]), &u["speed_requested_mps"]);
+            check(
+                "speed_requested_mps",
+                v_req[0].hypot(v_req[1]),
+                &u["speed_requested_mps"],
+            );
             check("velocity_mps", v_clip[0], &u["velocity_mps"][0]);
             check("velocity_mps", v_clip[1], &u["velocity_mps"][1]);
             check("speed_mps", speed, &u["speed_mps"]);
@@ -268,7 +385,11 @@ fn energy_and_clipping() {
             check("position_after_m", q[0], &u["position_after_m"][0]);
             check("position_after_m", q[1], &u["position_after_m"][1]);
             check("power_W", powers[k], &u["power_W"]);
-            check("propulsion_J", model.propulsion_j(speed), &u["propulsion_J"]);
+            check(
+                "propulsion_J",
+                model.propulsion_j(speed),
+                &u["propulsion_J"],
+            );
             let energy = model.energy_j(speed, powers[k]);
             check("energy_J", energy, &u["energy_J"]);
             let reward = f(&i["C_per_uav"][k]) - 0.1 * energy / model.e_max_j();
@@ -287,11 +408,23 @@ fn energy_and_clipping() {
             .collect();
         let mut powers: Vec<f64> = acts.iter().map(|a| a.power_w).collect();
         for (k, a) in acts.iter().enumerate() {
-            check("velocity_mapped_mps", a.v_mps[0], &e["velocity_mapped_mps"][k][0]);
-            check("velocity_mapped_mps", a.v_mps[1], &e["velocity_mapped_mps"][k][1]);
+            check(
+                "velocity_mapped_mps",
+                a.v_mps[0],
+                &e["velocity_mapped_mps"][k][0],
+            );
+            check(
+                "velocity_mapped_mps",
+                a.v_mps[1],
+                &e["velocity_mapped_mps"][k][1],
+            );
             check("power_mapped_W", a.power_w, &e["power_mapped_W"][k]);
         }
-        check("power_scale_factor", limits.cap_powers(&mut powers), &e["power_scale_factor"]);
+        check(
+            "power_scale_factor",
+            limits.cap_powers(&mut powers),
+            &e["power_scale_factor"],
+        );
         for (k, a) in acts.iter().enumerate() {
             let v_clip = limits.clip_velocity(a.v_mps);
             let speed = v_clip[0].hypot(v_clip[1]);
@@ -299,17 +432,31 @@ fn energy_and_clipping() {
             check("velocity_mps", v_clip[1], &e["velocity_mps"][k][1]);
             check("speed_mps", speed, &e["speed_mps"][k]);
             check("power_W", powers[k], &e["power_W"][k]);
-            check("energy_J", model.energy_j(speed, powers[k]), &e["energy_J"][k]);
+            check(
+                "energy_J",
+                model.energy_j(speed, powers[k]),
+                &e["energy_J"][k],
+            );
         }
     }
     let gbs = GbsPowerModel::new(&c.gbs_power);
     let ch = ChannelModel::new(&c);
-    let cell_power = |state: i64, load: f64| if state == 1 { gbs.active_w(load) } else { gbs.inactive_w() };
+    let cell_power = |state: i64, load: f64| {
+        if state == 1 {
+            gbs.active_w(load)
+        } else {
+            gbs.inactive_w()
+        }
+    };
     for case in v["earth_cells"].as_array().unwrap() {
         let state = case["input"]["state"].as_i64().unwrap();
         let load = ch.load(f(&case["input"]["demand_mbps"]));
         check("load", load, &case["expected"]["load"]);
-        check("power_W", cell_power(state, load), &case["expected"]["power_W"]);
+        check(
+            "power_W",
+            cell_power(state, load),
+            &case["expected"]["power_W"],
+        );
     }
     let s = &v["system_energy"];
     let mut gbs_j = 0.0;
@@ -328,11 +475,28 @@ fn energy_and_clipping() {
         gbs_j += p;
         all_on += gbs.active_w(load);
     }
-    let uav: f64 = s["input"]["uav_energy_J"].as_array().unwrap().iter().map(f).sum();
+    let uav: f64 = s["input"]["uav_energy_J"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(f)
+        .sum();
     check("gbs_energy_J", gbs_j, &s["expected"]["gbs_energy_J"]);
-    check("system_energy_J", gbs_j + uav, &s["expected"]["system_energy_J"]);
-    check("all_cell_on_energy_J", all_on, &s["expected"]["all_cell_on_energy_J"]);
-    check("energy_saving", 1.0 - (gbs_j + uav) / all_on, &s["expected"]["energy_saving"]);
+    check(
+        "system_energy_J",
+        gbs_j + uav,
+        &s["expected"]["system_energy_J"],
+    );
+    check(
+        "all_cell_on_energy_J",
+        all_on,
+        &s["expected"]["all_cell_on_energy_J"],
+    );
+    check(
+        "energy_saving",
+        1.0 - (gbs_j + uav) / all_on,
+        &s["expected"]["energy_saving"],
+    );
 }
 
 #[test]
@@ -345,27 +509,55 @@ fn observation_and_global_state() {
     let state = ExplicitState {
         users_xy_m: users.iter().map(|u| xy(&u["xy_m"])).collect(),
         demand_mbps: users.iter().map(|u| f(&u["demand_mbps"])).collect(),
-        home_cells: Some(i["home_cells"].as_array().unwrap().iter().map(|h| h.as_u64().unwrap() as usize).collect()),
-        cell_states: i["cell_states"].as_array().unwrap().iter().map(|s| state_of(s.as_i64().unwrap())).collect(),
+        home_cells: Some(
+            i["home_cells"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|h| h.as_u64().unwrap() as usize)
+                .collect(),
+        ),
+        cell_states: i["cell_states"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| state_of(s.as_i64().unwrap()))
+            .collect(),
         uav_xy_m: i["uav_xy_m"].as_array().unwrap().iter().map(xy).collect(),
         uav_power_w: i["uav_power_W"].as_array().unwrap().iter().map(f).collect(),
     };
     env.set_explicit(&state);
     let e = &v["expected"];
-    let needs: Vec<bool> = e["needs_service"].as_array().unwrap().iter().map(|b| b.as_bool().unwrap()).collect();
+    let needs: Vec<bool> = e["needs_service"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b.as_bool().unwrap())
+        .collect();
     assert_eq!(env.needs_service(), &needs[..]);
     let view = env.view();
     let mut obs = vec![0f32; env.dims.obs];
     for (k, per) in e["per_uav"].as_array().unwrap().iter().enumerate() {
         let (nearest, n) = view.nearest_users(state.uav_xy_m[k]);
         let got: Vec<u64> = nearest[..n].iter().map(|&(_, j)| j as u64).collect();
-        let want: Vec<u64> = per["nearest_users"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+        let want: Vec<u64> = per["nearest_users"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_u64().unwrap())
+            .collect();
         assert_eq!(got, want, "nearest users of UAV {k}");
         env.observation(k, &mut obs);
         let want = e["observations"][k].as_array().unwrap();
         assert_eq!(obs.len(), want.len());
         for (idx, (g, w)) in obs.iter().zip(want).enumerate() {
-            close(&format!("observation[{k}][{idx}]"), f64::from(*g), f(w), 1e-6, 1e-6);
+            close(
+                &format!("observation[{k}][{idx}]"),
+                f64::from(*g),
+                f(w),
+                1e-6,
+                1e-6,
+            );
         }
     }
     let mut s = vec![0f32; env.dims.state];
@@ -373,6 +565,12 @@ fn observation_and_global_state() {
     let want = e["global_state"].as_array().unwrap();
     assert_eq!(s.len(), want.len());
     for (idx, (g, w)) in s.iter().zip(want).enumerate() {
-        close(&format!("global_state[{idx}]"), f64::from(*g), f(w), 1e-6, 1e-6);
+        close(
+            &format!("global_state[{idx}]"),
+            f64::from(*g),
+            f(w),
+            1e-6,
+            1e-6,
+        );
     }
 }

@@ -44,11 +44,19 @@ fn reset_is_a_clean_start() {
     let c = Config::default_scenario();
     let mut used = Env::new(&c);
     used.reset(3);
-    used.step(&[Action { v_mps: [5.0, 5.0], power_w: 1.0 }; 3]);
+    used.step(
+        &[Action {
+            v_mps: [5.0, 5.0],
+            power_w: 1.0,
+        }; 3],
+    );
     used.reset(11);
     let mut fresh = Env::new(&c);
     fresh.reset(11);
-    let a = [Action { v_mps: [1.0, -2.0], power_w: 0.5 }; 3];
+    let a = [Action {
+        v_mps: [1.0, -2.0],
+        power_w: 0.5,
+    }; 3];
     for _ in 0..20 {
         assert_eq!(used.step(&a), fresh.step(&a));
     }

@@ -31,7 +31,10 @@ fn step_and_observe_do_not_allocate() {
     let mut env = Env::new(&c);
     let mut obs = vec![0f32; env.dims.obs * env.dims.n_uavs];
     let mut state = vec![0f32; env.dims.state];
-    let actions = [Action { v_mps: [20.0, -3.0], power_w: 0.9 }; 3];
+    let actions = [Action {
+        v_mps: [20.0, -3.0],
+        power_w: 0.9,
+    }; 3];
     // Warm up over several episodes so every buffer has met its largest size.
     for seed in 0..30 {
         env.reset(seed);
@@ -44,5 +47,9 @@ fn step_and_observe_do_not_allocate() {
         env.observations(&mut obs);
         env.global_state(&mut state);
     }
-    assert_eq!(ALLOCS.load(Ordering::SeqCst) - before, 0, "allocations inside step/observe");
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst) - before,
+        0,
+        "allocations inside step/observe"
+    );
 }

@@ -6,7 +6,7 @@ use uavnes_envsim::baselines::{self, Policy};
 use uavnes_envsim::channel::ChannelModel;
 use uavnes_envsim::energy::UavEnergyModel;
 use uavnes_envsim::env::Env;
-use uavnes_envsim::layout::{Layout, wrap_deg, azimuth_deg};
+use uavnes_envsim::layout::{Layout, azimuth_deg, wrap_deg};
 use uavnes_envsim::radio::{Coverage, Links};
 use uavnes_shared::Config;
 
@@ -123,7 +123,8 @@ fn every_user_has_exactly_one_home_cell_facing_it() {
         for (p, &home) in env.users_xy_m().iter().zip(env.home_cells()) {
             assert!(home < layout.n_cells());
             let cell = layout.cells[home];
-            let off = wrap_deg(azimuth_deg(layout.sites_xy_m[cell.site], *p) - cell.boresight_deg).abs();
+            let off =
+                wrap_deg(azimuth_deg(layout.sites_xy_m[cell.site], *p) - cell.boresight_deg).abs();
             // Three sectors at 120° spacing: the home sector's boresight is within 60° (+ rounding).
             assert!(off <= 60.0 + 1e-9, "user {p:?} home {home} off {off}");
             assert_eq!(cell.site, layout.nearest_site(*p));

@@ -24,7 +24,10 @@ fn class_means(surge: f64, steps: usize) -> (Vec<f64>, Vec<f64>) {
         }
     }
     let means = sum.iter().zip(&n).map(|(s, n)| s / *n as f64).collect();
-    (means, c.traffic.classes.iter().map(|k| k.mean_mbps).collect())
+    (
+        means,
+        c.traffic.classes.iter().map(|k| k.mean_mbps).collect(),
+    )
 }
 
 #[test]
@@ -51,6 +54,10 @@ fn demand_is_capped() {
     t.reset(300, &mut rng);
     for _ in 0..500 {
         t.step(&mut rng);
-        assert!(t.demand_mbps().iter().all(|&d| (0.0..=c.traffic.demand_cap_mbps).contains(&d)));
+        assert!(
+            t.demand_mbps()
+                .iter()
+                .all(|&d| (0.0..=c.traffic.demand_cap_mbps).contains(&d))
+        );
     }
 }

@@ -49,7 +49,12 @@ pub fn print_table(results: &[PolicyEvaluation], config: &Config, seed: u64) {
 }
 
 /// `eval.csv` (one row per policy and episode, then the summaries) and `eval.json`.
-pub fn write_outputs(dir: &Path, results: &[PolicyEvaluation], config: &Config, seed: u64) -> std::io::Result<()> {
+pub fn write_outputs(
+    dir: &Path,
+    results: &[PolicyEvaluation],
+    config: &Config,
+    seed: u64,
+) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let mut csv = String::from(
         "policy,episode,coverage,reward_per_step,uav_energy_j,system_energy_j,all_on_energy_j,steps_with_sleeping_users\n",
@@ -76,7 +81,10 @@ pub fn write_outputs(dir: &Path, results: &[PolicyEvaluation], config: &Config, 
         "summaries": results.iter().map(PolicyEvaluation::summary).collect::<Vec<_>>(),
         "policies": results,
     });
-    write_atomic(&dir.join("eval.json"), serde_json::to_string_pretty(&json)?.as_bytes())
+    write_atomic(
+        &dir.join("eval.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )
 }
 
 /// Write to a temporary file, fsync, rename: a crash never leaves a half-written file.

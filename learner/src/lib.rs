@@ -1,10 +1,13 @@
 //! The uavnes learner: prioritized replay, the rate limiter, MADDPG, checkpoints, the training
 //! loop and the `uavnes` command line (in `main.rs`).
 
-pub mod optim;
-pub mod rate_limiter;
-pub mod replay;
+// Numeric code indexes several parallel arrays by one index; iterator zips would obscure it.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cli;
 pub mod evaluation_report;
 pub mod maddpg;
+pub mod optim;
+pub mod rate_limiter;
+pub mod replay;
 pub mod train;

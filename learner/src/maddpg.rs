@@ -59,14 +59,20 @@ pub fn actor_shape(c: &Config, obs_dim: usize) -> MlpShape {
     let mut sizes = vec![obs_dim];
     sizes.extend(c.maddpg.actor_hidden.iter().map(|&h| h as usize));
     sizes.push(ACTION_DIM);
-    MlpShape { sizes, head: Head::Tanh }
+    MlpShape {
+        sizes,
+        head: Head::Tanh,
+    }
 }
 
 pub fn critic_shape(c: &Config, critic_input: usize) -> MlpShape {
     let mut sizes = vec![critic_input];
     sizes.extend(c.maddpg.critic_hidden.iter().map(|&h| h as usize));
     sizes.push(1);
-    MlpShape { sizes, head: Head::Linear }
+    MlpShape {
+        sizes,
+        head: Head::Linear,
+    }
 }
 
 /// One UAV's networks and optimisers.
@@ -93,9 +99,17 @@ pub struct UpdateStats {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum UpdateError {
     #[error("batch has {got} values, expected {rows} rows × {row_len}")]
-    BatchShape { got: usize, rows: usize, row_len: usize },
+    BatchShape {
+        got: usize,
+        rows: usize,
+        row_len: usize,
+    },
     #[error("non-finite {what} of agent {agent} in update {update}")]
-    NonFinite { what: &'static str, agent: usize, update: u64 },
+    NonFinite {
+        what: &'static str,
+        agent: usize,
+        update: u64,
+    },
 }
 
 /// The learner's networks and the buffers one update reuses (no allocation once warm).
@@ -147,7 +161,13 @@ impl Maddpg {
                 }
             })
             .collect();
-        Maddpg { layout, hyper, agents, updates: 0, buf: Buffers::default() }
+        Maddpg {
+            layout,
+            hyper,
+            agents,
+            updates: 0,
+            buf: Buffers::default(),
+        }
     }
 
     pub fn n_agents(&self) -> usize {
@@ -177,13 +197,21 @@ impl Maddpg {
     /// One MADDPG update on `batch`; writes each row's new priority (|δ| + ε, before α) into
     /// `priorities`. Refuses a batch that produced a non-finite loss, leaving every network
     /// and optimiser as it was before the failing agent's step.
-    pub fn update(&mut self, batch: &SampleBatch, priorities: &mut Vec<f64>) -> Result<UpdateStats, UpdateError> {
+    pub fn update(
+        &mut self,
+        batch: &SampleBatch,
+        priorities: &mut Vec<f64>,
+    ) -> Result<UpdateStats, UpdateError> {
         let l = self.layout.clone();
         let d = l.dims;
         let n = d.n_uavs;
         let b = batch.len();
         if batch.rows.len() != b * l.len || batch.weights.len() != b {
-            return Err(UpdateError::BatchShape { got: batch.rows.len(), rows: b, row_len: l.len });
+            return Err(UpdateError::BatchShape {
+                got: batch.rows.len(),
+                rows: b,
+                row_len: l.len,
+            });
         }
         let xw = d.critic_input();
         let a_at = d.state;
@@ -210,25 +238,36 @@ impl Maddpg {
             buf.x_next[r * xw..r * xw + d.state].copy_from_slice(&row[l.next_state.clone()]);
             for i in 0..n {
                 buf.obs[i][r * d.obs..(r + 1) * d.obs].copy_from_slice(&row[l.agent_obs(i)]);
-                buf.next_obs[i][r * d.obs..(r + 1) * d.obs].copy_from_slice(&row[l.agent_next_obs(i)]);
+                buf.next_obs[i][r * d.obs..(r + 1) * d.obs]
+                    .copy_from_slice(&row[l.agent_next_obs(i)]);
                 buf.rewards[i][r] = row[l.reward.start + i];
             }
         }
         // 1. Target actions a'_j = μ'_j(o'_j) into x_next.
         for (j, agent) in self.agents.iter().enumerate() {
-            let a_next = agent.actor_target.forward(&buf.next_obs[j], b, &mut buf.actor_cache);
+            let a_next = agent
+                .actor_target
+                .forward(&buf.next_obs[j], b, &mut buf.actor_cache);
             for r in 0..b {
                 let at = r * xw + a_at + j * ACTION_DIM;
-                buf.x_next[at..at + ACTION_DIM].copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                buf.x_next[at..at + ACTION_DIM]
+                    .copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
             }
         }
         let mut stats = UpdateStats::default();
         let update = self.updates;
         for (i, agent) in self.agents.iter_mut().enumerate() {
             // 2. y_i = r_i + γ Q'_i(s', a').
-            let q_next = agent.critic_target.forward(&buf.x_next, b, &mut buf.critic_cache);
+            let q_next = agent
+                .critic_target
+                .forward(&buf.x_next, b, &mut buf.critic_cache);
             buf.y.clear();
-            buf.y.extend(buf.rewards[i].iter().zip(q_next).map(|(r, q)| r + self.hyper.gamma * q));
+            buf.y.extend(
+                buf.rewards[i]
+                    .iter()
+                    .zip(q_next)
+                    .map(|(r, q)| r + self.hyper.gamma * q),
+            );
             // 3. Weighted squared TD error; dL/dQ = 2 w δ / B.
             let q = agent.critic.forward(&buf.x, b, &mut buf.critic_cache);
             buf.d_q.clear();
@@ -242,11 +281,17 @@ impl Maddpg {
                 buf.d_q.push(2.0 * buf.weights[r] * delta / b as f32);
             }
             if !loss.is_finite() {
-                return Err(UpdateError::NonFinite { what: "critic loss", agent: i, update });
+                return Err(UpdateError::NonFinite {
+                    what: "critic loss",
+                    agent: i,
+                    update,
+                });
             }
             buf.grad.clear();
             buf.grad.resize(agent.critic.n_params(), 0.0);
-            agent.critic.backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
+            agent
+                .critic
+                .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
             clip_grad_norm(&mut buf.grad, self.hyper.critic_grad_clip);
             agent.critic_opt.step(agent.critic.params_mut(), &buf.grad);
             stats.critic_loss.push(loss);
@@ -254,34 +299,52 @@ impl Maddpg {
 
             // 4. Actor: replace a_i in x by μ_i(o_i), ascend Q_i.
             buf.a_new.clear();
-            buf.a_new.extend_from_slice(agent.actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
+            buf.a_new
+                .extend_from_slice(agent.actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
             let a_cols = a_at + i * ACTION_DIM..a_at + (i + 1) * ACTION_DIM;
             buf.x_pi.clear();
             buf.x_pi.extend_from_slice(&buf.x);
             for r in 0..b {
                 let at = r * xw + a_cols.start;
-                buf.x_pi[at..at + ACTION_DIM].copy_from_slice(&buf.a_new[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                buf.x_pi[at..at + ACTION_DIM]
+                    .copy_from_slice(&buf.a_new[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
             }
             let q_pi = agent.critic.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
             if !actor_loss.is_finite() {
-                return Err(UpdateError::NonFinite { what: "actor loss", agent: i, update });
+                return Err(UpdateError::NonFinite {
+                    what: "actor loss",
+                    agent: i,
+                    update,
+                });
             }
             buf.d_q.clear();
             buf.d_q.resize(b, -1.0 / b as f32);
             buf.d_a.resize(b * ACTION_DIM, 0.0);
-            agent.critic.backward_input(&mut buf.critic_cache, &buf.d_q, a_cols, &mut buf.d_a);
+            agent
+                .critic
+                .backward_input(&mut buf.critic_cache, &buf.d_q, a_cols, &mut buf.d_a);
             buf.grad.clear();
             buf.grad.resize(agent.actor.n_params(), 0.0);
-            agent.actor.backward(&mut buf.actor_cache, &buf.d_a, &mut buf.grad, None);
+            agent
+                .actor
+                .backward(&mut buf.actor_cache, &buf.d_a, &mut buf.grad, None);
             clip_grad_norm(&mut buf.grad, self.hyper.actor_grad_clip);
             agent.actor_opt.step(agent.actor.params_mut(), &buf.grad);
             stats.actor_loss.push(actor_loss);
         }
         // 5. Polyak targets.
         for agent in &mut self.agents {
-            polyak(agent.actor_target.params_mut(), agent.actor.params(), self.hyper.tau);
-            polyak(agent.critic_target.params_mut(), agent.critic.params(), self.hyper.tau);
+            polyak(
+                agent.actor_target.params_mut(),
+                agent.actor.params(),
+                self.hyper.tau,
+            );
+            polyak(
+                agent.critic_target.params_mut(),
+                agent.critic.params(),
+                self.hyper.tau,
+            );
         }
         // 6. Priorities.
         priorities.clear();

@@ -23,5 +23,8 @@ fn one_line(e: &anyhow::Error) -> String {
             out.push(c);
         }
     }
-    out.join(": ").split_whitespace().collect::<Vec<_>>().join(" ")
+    out.join(": ")
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }

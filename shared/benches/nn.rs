@@ -231,34 +231,48 @@ fn bench_forward_one(c: &mut Criterion) {
 }
 
 /// The critic forward + backward GFLOP/s the lead reports, timed directly (criterion's own
-/// numbers are not readable from here).
+/// numbers are not readable from here). The two kernels alternate iteration by iteration so
+/// that a load change on a shared machine hits both alike; the median and the best iteration
+/// are printed (the best is the closest to an unloaded machine).
 fn report_critic_gflops(_c: &mut Criterion) {
     for batch in BATCHES {
         let x = random(batch * CRITIC[0], 11);
         let d_out = random(batch, 12);
-        let flops = forward_flops(CRITIC, batch) + backward_flops(CRITIC, batch);
-        for kernel in Kernel::ALL {
-            let n = net(CRITIC, Head::Linear, kernel);
-            let mut cache = Cache::new();
-            let mut grad = vec![0.0f32; n.n_params()];
-            let mut run = || {
-                n.forward(&x, batch, &mut cache);
-                n.backward(&mut cache, &d_out, &mut grad, None);
-            };
-            for _ in 0..3 {
-                run();
+        let flops = (forward_flops(CRITIC, batch) + backward_flops(CRITIC, batch)) as f64;
+        let mut runs: Vec<_> = Kernel::ALL
+            .iter()
+            .map(|&k| {
+                let n = net(CRITIC, Head::Linear, k);
+                let grad = vec![0.0f32; n.n_params()];
+                (k, n, Cache::new(), grad, Vec::new())
+            })
+            .collect();
+        let start = Instant::now();
+        let mut round = 0;
+        while start.elapsed() < Duration::from_secs(4) {
+            for (_, n, cache, grad, times) in &mut runs {
+                let t = Instant::now();
+                n.forward(&x, batch, cache);
+                n.backward(cache, &d_out, grad, None);
+                // The first rounds warm the caches and the thread pool.
+                if round >= 3 {
+                    times.push(t.elapsed().as_secs_f64());
+                }
             }
-            let (start, mut iters) = (Instant::now(), 0u32);
-            while start.elapsed() < Duration::from_secs(2) {
-                run();
-                iters += 1;
-            }
-            let per = start.elapsed().as_secs_f64() / f64::from(iters);
+            round += 1;
+        }
+        for (k, _, _, _, times) in &mut runs {
+            times.sort_by(f64::total_cmp);
+            let (median, best) = (times[times.len() / 2], times[0]);
             eprintln!(
-                "critic {CRITIC:?} forward+backward, batch {batch}, {kernel:?}: {:.3} ms/iter, {:.1} MFLOP, {:.1} GFLOP/s",
-                per * 1e3,
-                flops as f64 / 1e6,
-                flops as f64 / per / 1e9
+                "critic {CRITIC:?} forward+backward, batch {batch}, {k:?}: {:.1} MFLOP; \
+                 median {:.3} ms = {:.1} GFLOP/s, best {:.3} ms = {:.1} GFLOP/s ({} iterations)",
+                flops / 1e6,
+                median * 1e3,
+                flops / median / 1e9,
+                best * 1e3,
+                flops / best / 1e9,
+                times.len()
             );
         }
     }

@@ -36,7 +36,17 @@ impl RowLayout {
         let next_state = take(dims.state);
         let next_obs = take(dims.n_uavs * dims.obs);
         let done = take(1).start;
-        RowLayout { dims, state, obs, action, reward, next_state, next_obs, done, len: at }
+        RowLayout {
+            dims,
+            state,
+            obs,
+            action,
+            reward,
+            next_state,
+            next_obs,
+            done,
+            len: at,
+        }
     }
 
     /// o_i within `obs` (or `next_obs`) of a row.

@@ -18,7 +18,10 @@ fn invalid_fields(overrides: &[&str]) -> Vec<String> {
 fn default_is_valid_with_the_scenario_dimensions() {
     let c = Config::default_scenario();
     let d = Dims::from_config(&c);
-    assert_eq!((d.n_uavs, d.n_cells, d.n_users, d.obs, d.state), (3, 21, 150, 45, 630));
+    assert_eq!(
+        (d.n_uavs, d.n_cells, d.n_users, d.obs, d.state),
+        (3, 21, 150, 45, 630)
+    );
 }
 
 #[test]
@@ -27,7 +30,10 @@ fn every_invalid_field_gives_its_own_error() {
     assert_eq!(invalid_fields(&["users.count=0"]), ["users.count"]);
     assert_eq!(invalid_fields(&["uav.count=0"]), ["uav.count"]);
     assert_eq!(invalid_fields(&["uav.count=40"]), ["uav.count"]);
-    assert_eq!(invalid_fields(&["channel.bandwidth_hz=nan"]), ["channel.bandwidth_hz"]);
+    assert_eq!(
+        invalid_fields(&["channel.bandwidth_hz=nan"]),
+        ["channel.bandwidth_hz"]
+    );
     assert_eq!(invalid_fields(&["maddpg.gamma=inf"]), ["maddpg.gamma"]);
     // Several bad fields: one error each, in field order.
     assert_eq!(
@@ -38,24 +44,45 @@ fn every_invalid_field_gives_its_own_error() {
 
 #[test]
 fn unknown_keys_are_refused() {
-    let e = ConfigBuilder::new().set("uav.colour=3").build().unwrap_err();
+    let e = ConfigBuilder::new()
+        .set("uav.colour=3")
+        .build()
+        .unwrap_err();
     assert!(matches!(e, ConfigError::Override { .. }), "{e}");
-    let e = ConfigBuilder::new().text("file", "[uav]\ncolour = 3\n").build().unwrap_err();
-    assert!(matches!(e, ConfigError::Schema(ref m) if m.contains("colour")), "{e}");
-    let e = ConfigBuilder::new().text("file", "[nonsense]\nx = 1\n").build().unwrap_err();
+    let e = ConfigBuilder::new()
+        .text("file", "[uav]\ncolour = 3\n")
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(e, ConfigError::Schema(ref m) if m.contains("colour")),
+        "{e}"
+    );
+    let e = ConfigBuilder::new()
+        .text("file", "[nonsense]\nx = 1\n")
+        .build()
+        .unwrap_err();
     assert!(matches!(e, ConfigError::Schema(_)), "{e}");
 }
 
 #[test]
 fn malformed_toml_names_the_file() {
-    let e = ConfigBuilder::new().text("my.toml", "[uav\ncount = 3").build().unwrap_err();
-    assert!(matches!(e, ConfigError::Syntax { ref path, .. } if path == "my.toml"), "{e}");
+    let e = ConfigBuilder::new()
+        .text("my.toml", "[uav\ncount = 3")
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(e, ConfigError::Syntax { ref path, .. } if path == "my.toml"),
+        "{e}"
+    );
     assert!(!e.to_string().contains('\n'), "one line: {e}");
 }
 
 #[test]
 fn wrong_types_are_refused() {
-    let e = ConfigBuilder::new().set("uav.count=\"three\"").build().unwrap_err();
+    let e = ConfigBuilder::new()
+        .set("uav.count=\"three\"")
+        .build()
+        .unwrap_err();
     assert!(matches!(e, ConfigError::Schema(_)), "{e}");
 }
 
@@ -78,15 +105,23 @@ fn fingerprint_is_stable_and_sensitive() {
     let a = Config::default_scenario();
     let b = ConfigBuilder::new().build().unwrap();
     assert_eq!(a.fingerprint(), b.fingerprint());
-    let c = ConfigBuilder::new().set("uav.altitude_m=120").build().unwrap();
+    let c = ConfigBuilder::new()
+        .set("uav.altitude_m=120")
+        .build()
+        .unwrap();
     assert_ne!(a.fingerprint(), c.fingerprint());
     // The canonical TOML round-trips to the same config.
-    let d = ConfigBuilder::new().text("canonical", &a.to_toml()).build().unwrap();
+    let d = ConfigBuilder::new()
+        .text("canonical", &a.to_toml())
+        .build()
+        .unwrap();
     assert_eq!(a, d);
 }
 
 #[test]
 fn missing_file_is_a_read_error() {
-    let e = ConfigBuilder::new().file(std::path::Path::new("/nonexistent/uavnes.toml")).unwrap_err();
+    let e = ConfigBuilder::new()
+        .file(std::path::Path::new("/nonexistent/uavnes.toml"))
+        .unwrap_err();
     assert!(matches!(e, ConfigError::Read { .. }), "{e}");
 }

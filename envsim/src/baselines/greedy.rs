@@ -82,7 +82,13 @@ impl Policy for Greedy {
                         Some((b, _)) => key.partial_cmp(b).is_some_and(|o| o.is_gt()),
                     };
                     if better {
-                        best = Some((key, Action { v_mps: v, power_w: level * l.p_max_w }));
+                        best = Some((
+                            key,
+                            Action {
+                                v_mps: v,
+                                power_w: level * l.p_max_w,
+                            },
+                        ));
                     }
                 }
             }

@@ -77,10 +77,15 @@ impl Policy for KnnFixed {
         for (i, a) in actions.iter_mut().enumerate() {
             let q = env.uav_xy_m()[i];
             let v = match self.targets[i] {
-                Some(t) => l.clip_velocity([(t[0] - q[0]) / env.dt_s(), (t[1] - q[1]) / env.dt_s()]),
+                Some(t) => {
+                    l.clip_velocity([(t[0] - q[0]) / env.dt_s(), (t[1] - q[1]) / env.dt_s()])
+                }
                 None => [0.0, 0.0],
             };
-            *a = Action { v_mps: v, power_w: self.power_fraction * l.p_max_w };
+            *a = Action {
+                v_mps: v,
+                power_w: self.power_fraction * l.p_max_w,
+            };
         }
     }
 }

@@ -39,6 +39,11 @@ pub fn by_name(name: &str, c: &Config) -> Result<Box<dyn Policy>, String> {
         "knn" => Box::new(KnnFixed::new(c)),
         "greedy" => Box::new(Greedy::new(c)),
         "all-on" => Box::new(AllOn),
-        other => return Err(format!("unknown policy `{other}` (known: {})", BASELINES.join(", "))),
+        other => {
+            return Err(format!(
+                "unknown policy `{other}` (known: {})",
+                BASELINES.join(", ")
+            ));
+        }
     })
 }

@@ -11,7 +11,9 @@ pub struct RandomPolicy {
 
 impl RandomPolicy {
     pub fn new() -> Self {
-        RandomPolicy { rng: StreamRng::seed_from_u64(0) }
+        RandomPolicy {
+            rng: StreamRng::seed_from_u64(0),
+        }
     }
 }
 

@@ -10,7 +10,11 @@ use uavnes_envsim::evaluation::evaluate;
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// Comma-separated policies: random, knn, greedy, all-on.
-    #[arg(long, default_value = "random,knn,greedy,all-on", value_delimiter = ',')]
+    #[arg(
+        long,
+        default_value = "random,knn,greedy,all-on",
+        value_delimiter = ','
+    )]
     pub policies: Vec<String>,
     /// Evaluation episodes (the same for every policy).
     #[arg(long, default_value_t = 15)]
@@ -33,16 +37,26 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         policies.push(baselines::by_name(name.trim(), &config).map_err(anyhow::Error::msg)?);
     }
     let bar = ProgressBar::new(u64::from(args.episodes) * policies.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} episodes {elapsed}").expect("template"));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} episodes {elapsed}")
+            .expect("template"),
+    );
     let mut results = Vec::new();
     for p in &mut policies {
         bar.set_prefix(p.name().to_string());
-        results.push(evaluate(&config, p.as_mut(), args.episodes, args.seed, |_| bar.inc(1)));
+        results.push(evaluate(
+            &config,
+            p.as_mut(),
+            args.episodes,
+            args.seed,
+            |_| bar.inc(1),
+        ));
     }
     bar.finish_and_clear();
     print_table(&results, &config, args.seed);
     if let Some(dir) = &args.out {
-        write_outputs(dir, &results, &config, args.seed).with_context(|| format!("writing {}", dir.display()))?;
+        write_outputs(dir, &results, &config, args.seed)
+            .with_context(|| format!("writing {}", dir.display()))?;
         println!("wrote {}/eval.csv, eval.json", dir.display());
     }
     Ok(())

@@ -11,7 +11,11 @@ use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
 
 #[derive(Debug, Parser)]
-#[command(name = "uavnes", version, about = "UAV-assisted network energy saving: MADDPG over iceoryx2")]
+#[command(
+    name = "uavnes",
+    version,
+    about = "UAV-assisted network energy saving: MADDPG over iceoryx2"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -65,7 +69,9 @@ impl ConfigArgs {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Config { what: ConfigCommand::Show { config } } => config_cmd::show(&config),
+        Command::Config {
+            what: ConfigCommand::Show { config },
+        } => config_cmd::show(&config),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
     }

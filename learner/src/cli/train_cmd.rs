@@ -54,7 +54,12 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 args.config.config.is_none() && args.config.set.is_empty(),
                 "--resume uses the run's own config; --config / --set are not allowed with it"
             );
-            let c = ConfigBuilder::new().text(&dir.join(checkpoint::STATE_FILE).display().to_string(), &state.config_toml).build()?;
+            let c = ConfigBuilder::new()
+                .text(
+                    &dir.join(checkpoint::STATE_FILE).display().to_string(),
+                    &state.config_toml,
+                )
+                .build()?;
             (c, dir.clone(), state.run_seed, true)
         }
         None => {
@@ -75,7 +80,12 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let mut learner = Learner::new(config.clone(), seed, run_dir.clone())?;
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;
-        println!("resuming {} at episode {}, update {}", run_dir.display(), learner.counters.episodes, learner.counters.updates);
+        println!(
+            "resuming {} at episode {}, update {}",
+            run_dir.display(),
+            learner.counters.episodes,
+            learner.counters.updates
+        );
     }
     println!(
         "run {} (seed {seed}, {} actor threads, {target} episodes, config {:016x})",
@@ -83,10 +93,17 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         args.actors,
         config.fingerprint()
     );
-    let mut transport = InProcess::start(&config, &learner.layout, &learner.actor_shape(), args.actors as usize, seed);
+    let mut transport = InProcess::start(
+        &config,
+        &learner.layout,
+        &learner.actor_shape(),
+        args.actors as usize,
+        seed,
+    );
     let bar = ProgressBar::new(target);
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}").expect("template"),
+        ProgressStyle::with_template("{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}")
+            .expect("template"),
     );
     bar.set_position(learner.counters.episodes);
     let t0 = Instant::now();
@@ -125,23 +142,41 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
 }
 
 fn default_run_dir() -> PathBuf {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     PathBuf::from(format!("runs/{secs}-{}", std::process::id()))
 }
 
 /// The trained policy and the baselines on the same evaluation episodes.
-pub fn evaluate_run(config: &Config, learner: &Learner, episodes: u32, seed: u64, run_dir: &Path) -> anyhow::Result<()> {
+pub fn evaluate_run(
+    config: &Config,
+    learner: &Learner,
+    episodes: u32,
+    seed: u64,
+    run_dir: &Path,
+) -> anyhow::Result<()> {
     let mut params = Vec::new();
     learner.maddpg.actor_params(&mut params);
-    let nets = ActorNets::from_flat(&learner.actor_shape(), learner.layout.dims.n_uavs, &params, learner.counters.weights_version)?;
+    let nets = ActorNets::from_flat(
+        &learner.actor_shape(),
+        learner.layout.dims.n_uavs,
+        &params,
+        learner.counters.weights_version,
+    )?;
     let mut trained = Decentralised::new(nets, learner.layout.dims.obs);
-    let mut results: Vec<PolicyEvaluation> = vec![evaluate(config, &mut trained, episodes, seed, |_| {})];
+    let mut results: Vec<PolicyEvaluation> =
+        vec![evaluate(config, &mut trained, episodes, seed, |_| {})];
     for name in baselines::BASELINES {
         let mut p = baselines::by_name(name, config).map_err(anyhow::Error::msg)?;
         results.push(evaluate(config, p.as_mut(), episodes, seed, |_| {}));
     }
     print_table(&results, config, seed);
     write_outputs(run_dir, &results, config, seed)?;
-    println!("wrote {}/eval.csv, eval.json, metrics.csv", run_dir.display());
+    println!(
+        "wrote {}/eval.csv, eval.json, metrics.csv",
+        run_dir.display()
+    );
     Ok(())
 }

@@ -32,7 +32,10 @@ pub enum CheckpointError {
     #[error("{0} is not a run directory (no {STATE_FILE})")]
     NotARun(String),
     #[error("cannot read {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path} is corrupt: {reason}")]
     Corrupt { path: String, reason: String },
     #[error("checkpoint format version {found}, this build reads {FORMAT_VERSION}")]
@@ -49,7 +52,11 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
     let sizes = &net.shape().sizes;
     for l in 0..sizes.len() - 1 {
         let (w, b) = net.layer(l);
-        out.push((format!("{prefix}.{l}.weight"), vec![sizes[l + 1], sizes[l]], bytes(w)));
+        out.push((
+            format!("{prefix}.{l}.weight"),
+            vec![sizes[l + 1], sizes[l]],
+            bytes(w),
+        ));
         out.push((format!("{prefix}.{l}.bias"), vec![sizes[l + 1]], bytes(b)));
     }
 }
@@ -59,18 +66,39 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (i, a) in learner.maddpg.agents.iter().enumerate() {
         net_tensors(&format!("agents.{i}.actor"), &a.actor, &mut tensors);
-        net_tensors(&format!("agents.{i}.actor_target"), &a.actor_target, &mut tensors);
+        net_tensors(
+            &format!("agents.{i}.actor_target"),
+            &a.actor_target,
+            &mut tensors,
+        );
         net_tensors(&format!("agents.{i}.critic"), &a.critic, &mut tensors);
-        net_tensors(&format!("agents.{i}.critic_target"), &a.critic_target, &mut tensors);
+        net_tensors(
+            &format!("agents.{i}.critic_target"),
+            &a.critic_target,
+            &mut tensors,
+        );
         for (name, opt) in [("actor", &a.actor_opt), ("critic", &a.critic_opt)] {
             let (m, v) = opt.moments();
-            tensors.push((format!("agents.{i}.{name}_adam.exp_avg"), vec![m.len()], bytes(m)));
-            tensors.push((format!("agents.{i}.{name}_adam.exp_avg_sq"), vec![v.len()], bytes(v)));
+            tensors.push((
+                format!("agents.{i}.{name}_adam.exp_avg"),
+                vec![m.len()],
+                bytes(m),
+            ));
+            tensors.push((
+                format!("agents.{i}.{name}_adam.exp_avg_sq"),
+                vec![v.len()],
+                bytes(v),
+            ));
         }
     }
     let views: Vec<(String, TensorView<'_>)> = tensors
         .iter()
-        .map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).expect("sizes match")))
+        .map(|(n, s, b)| {
+            (
+                n.clone(),
+                TensorView::new(Dtype::F32, s.clone(), b).expect("sizes match"),
+            )
+        })
         .collect();
     let blob = safetensors::serialize(views, None).map_err(std::io::Error::other)?;
     write_atomic(&run_dir.join(MODEL_FILE), &blob)?;
@@ -81,11 +109,19 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
         config_fingerprint: format!("{:016x}", learner.config.fingerprint()),
         run_seed: learner.run_seed,
         counters: learner.counters,
-        adam_steps: learner.maddpg.agents.iter().map(|a| [a.actor_opt.step_count(), a.critic_opt.step_count()]).collect(),
+        adam_steps: learner
+            .maddpg
+            .agents
+            .iter()
+            .map(|a| [a.actor_opt.step_count(), a.critic_opt.step_count()])
+            .collect(),
         actor_lr: f64::from(a0.actor_opt.lr()),
         critic_lr: f64::from(a0.critic_opt.lr()),
     };
-    write_atomic(&run_dir.join(STATE_FILE), serde_json::to_string_pretty(&state)?.as_bytes())
+    write_atomic(
+        &run_dir.join(STATE_FILE),
+        serde_json::to_string_pretty(&state)?.as_bytes(),
+    )
 }
 
 /// Reads a run's state (config, counters) without the tensors.
@@ -94,20 +130,35 @@ pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
     if !path.exists() {
         return Err(CheckpointError::NotARun(run_dir.display().to_string()));
     }
-    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
-    let state: State = serde_json::from_str(&text)
-        .map_err(|e| CheckpointError::Corrupt { path: path.display().to_string(), reason: e.to_string() })?;
+    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let state: State = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
     if state.format_version != FORMAT_VERSION {
-        return Err(CheckpointError::Version { found: state.format_version });
+        return Err(CheckpointError::Version {
+            found: state.format_version,
+        });
     }
     Ok(state)
 }
 
-fn load_net(st: &SafeTensors<'_>, prefix: &str, net: &mut Mlp, path: &str) -> Result<(), CheckpointError> {
+fn load_net(
+    st: &SafeTensors<'_>,
+    prefix: &str,
+    net: &mut Mlp,
+    path: &str,
+) -> Result<(), CheckpointError> {
     let sizes = net.shape().sizes.clone();
     let mut flat = Vec::with_capacity(net.n_params());
     for l in 0..sizes.len() - 1 {
-        for (suffix, shape) in [("weight", vec![sizes[l + 1], sizes[l]]), ("bias", vec![sizes[l + 1]])] {
+        for (suffix, shape) in [
+            ("weight", vec![sizes[l + 1], sizes[l]]),
+            ("bias", vec![sizes[l + 1]]),
+        ] {
             let name = format!("{prefix}.{l}.{suffix}");
             flat.extend(read_f32(st, &name, &shape, path)?);
         }
@@ -116,13 +167,30 @@ fn load_net(st: &SafeTensors<'_>, prefix: &str, net: &mut Mlp, path: &str) -> Re
     Ok(())
 }
 
-fn read_f32(st: &SafeTensors<'_>, name: &str, shape: &[usize], path: &str) -> Result<Vec<f32>, CheckpointError> {
-    let corrupt = |reason: String| CheckpointError::Corrupt { path: path.to_string(), reason };
-    let t = st.tensor(name).map_err(|e| corrupt(format!("{name}: {e}")))?;
+fn read_f32(
+    st: &SafeTensors<'_>,
+    name: &str,
+    shape: &[usize],
+    path: &str,
+) -> Result<Vec<f32>, CheckpointError> {
+    let corrupt = |reason: String| CheckpointError::Corrupt {
+        path: path.to_string(),
+        reason,
+    };
+    let t = st
+        .tensor(name)
+        .map_err(|e| corrupt(format!("{name}: {e}")))?;
     if t.dtype() != Dtype::F32 || t.shape() != shape {
-        return Err(corrupt(format!("{name}: expected f32 {shape:?}, found {:?} {:?}", t.dtype(), t.shape())));
+        return Err(corrupt(format!(
+            "{name}: expected f32 {shape:?}, found {:?} {:?}",
+            t.dtype(),
+            t.shape()
+        )));
     }
-    Ok(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+    Ok(t.data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect())
 }
 
 /// Loads the tensors and counters of `run_dir` into `learner` (same config fingerprint).
@@ -130,28 +198,60 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
     let state = read_state(run_dir)?;
     let expected = format!("{:016x}", learner.config.fingerprint());
     if state.config_fingerprint != expected {
-        return Err(CheckpointError::Fingerprint { found: state.config_fingerprint, expected });
+        return Err(CheckpointError::Fingerprint {
+            found: state.config_fingerprint,
+            expected,
+        });
     }
     let path = run_dir.join(MODEL_FILE);
     let p = path.display().to_string();
-    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: p.clone(), source })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt { path: p.clone(), reason: e.to_string() })?;
+    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt {
+        path: p.clone(),
+        reason: e.to_string(),
+    })?;
     if state.adam_steps.len() != learner.maddpg.agents.len() {
-        return Err(CheckpointError::Corrupt { path: p, reason: "agent count".into() });
+        return Err(CheckpointError::Corrupt {
+            path: p,
+            reason: "agent count".into(),
+        });
     }
     for (i, a) in learner.maddpg.agents.iter_mut().enumerate() {
         load_net(&st, &format!("agents.{i}.actor"), &mut a.actor, &p)?;
-        load_net(&st, &format!("agents.{i}.actor_target"), &mut a.actor_target, &p)?;
+        load_net(
+            &st,
+            &format!("agents.{i}.actor_target"),
+            &mut a.actor_target,
+            &p,
+        )?;
         load_net(&st, &format!("agents.{i}.critic"), &mut a.critic, &p)?;
-        load_net(&st, &format!("agents.{i}.critic_target"), &mut a.critic_target, &p)?;
+        load_net(
+            &st,
+            &format!("agents.{i}.critic_target"),
+            &mut a.critic_target,
+            &p,
+        )?;
         let [sa, sc] = state.adam_steps[i];
         let n_a = a.actor.n_params();
         let n_c = a.critic.n_params();
         let m = read_f32(&st, &format!("agents.{i}.actor_adam.exp_avg"), &[n_a], &p)?;
-        let v = read_f32(&st, &format!("agents.{i}.actor_adam.exp_avg_sq"), &[n_a], &p)?;
+        let v = read_f32(
+            &st,
+            &format!("agents.{i}.actor_adam.exp_avg_sq"),
+            &[n_a],
+            &p,
+        )?;
         a.actor_opt = Adam::from_state(state.actor_lr as f32, sa, m, v);
         let m = read_f32(&st, &format!("agents.{i}.critic_adam.exp_avg"), &[n_c], &p)?;
-        let v = read_f32(&st, &format!("agents.{i}.critic_adam.exp_avg_sq"), &[n_c], &p)?;
+        let v = read_f32(
+            &st,
+            &format!("agents.{i}.critic_adam.exp_avg_sq"),
+            &[n_c],
+            &p,
+        )?;
         a.critic_opt = Adam::from_state(state.critic_lr as f32, sc, m, v);
     }
     learner.counters = state.counters;

@@ -26,7 +26,13 @@ pub struct InProcess {
 
 impl InProcess {
     /// Starts `n_actors` actor threads; they wait for the first weights.
-    pub fn start(c: &Config, layout: &RowLayout, actor_shape: &MlpShape, n_actors: usize, run_seed: u64) -> InProcess {
+    pub fn start(
+        c: &Config,
+        layout: &RowLayout,
+        actor_shape: &MlpShape,
+        n_actors: usize,
+        run_seed: u64,
+    ) -> InProcess {
         let (tx, rx) = bounded(c.ipc.subscriber_buffer as usize * n_actors);
         let stop = Arc::new(AtomicBool::new(false));
         let mut weights = Vec::new();
@@ -34,10 +40,23 @@ impl InProcess {
         for id in 0..n_actors as u32 {
             let (wtx, wrx) = bounded::<Arc<Weights>>(1);
             weights.push(wtx);
-            let (c, layout, shape, tx, stop) = (c.clone(), layout.clone(), actor_shape.clone(), tx.clone(), stop.clone());
-            threads.push(std::thread::spawn(move || actor_thread(&c, layout, &shape, id, run_seed, &tx, &wrx, &stop)));
+            let (c, layout, shape, tx, stop) = (
+                c.clone(),
+                layout.clone(),
+                actor_shape.clone(),
+                tx.clone(),
+                stop.clone(),
+            );
+            threads.push(std::thread::spawn(move || {
+                actor_thread(&c, layout, &shape, id, run_seed, &tx, &wrx, &stop)
+            }));
         }
-        InProcess { batches: rx, weights, stop, threads }
+        InProcess {
+            batches: rx,
+            weights,
+            stop,
+            threads,
+        }
     }
 
     pub fn stop(&mut self) {
@@ -83,7 +102,9 @@ fn actor_thread(
             Err(RecvTimeoutError::Disconnected) => return,
         }
     };
-    let Ok(mut nets) = ActorNets::from_flat(shape, n_agents, &first.params, first.version) else { return };
+    let Ok(mut nets) = ActorNets::from_flat(shape, n_agents, &first.params, first.version) else {
+        return;
+    };
     let mut rollout = Rollout::new(c, layout.clone(), id, run_seed, n_envs);
     rollout.set_explore(first.explore);
     let steps_per_batch = (c.ipc.batch_rows as usize / n_envs).max(1);
@@ -96,7 +117,12 @@ fn actor_thread(
             rollout.set_explore(w.explore);
         }
         let mut rows = vec![0f32; steps_per_batch * n_envs * layout.len];
-        let mut meta = BatchMeta { actor_id: id, seq, policy_version: nets.version(), episodes: Vec::new() };
+        let mut meta = BatchMeta {
+            actor_id: id,
+            seq,
+            policy_version: nets.version(),
+            episodes: Vec::new(),
+        };
         for chunk in rows.chunks_exact_mut(n_envs * layout.len) {
             rollout.step(&mut nets, chunk, &mut meta.episodes);
         }
@@ -148,7 +174,11 @@ impl Source for InProcess {
 
 impl Sink for InProcess {
     fn publish(&mut self, w: WeightsMsg<'_>) -> Result<(), TransportError> {
-        let msg = Arc::new(Weights { version: w.version, params: w.params.to_vec(), explore: w.explore });
+        let msg = Arc::new(Weights {
+            version: w.version,
+            params: w.params.to_vec(),
+            explore: w.explore,
+        });
         for tx in &self.weights {
             // A full slot holds older weights the actor has not read yet: replace them.
             match tx.try_send(msg.clone()) {

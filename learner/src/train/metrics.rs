@@ -30,7 +30,10 @@ impl Totals {
         let out = if self.n == 0 {
             (f64::NAN, f64::NAN)
         } else {
-            (self.critic_loss / self.n as f64, self.actor_loss / self.n as f64)
+            (
+                self.critic_loss / self.n as f64,
+                self.actor_loss / self.n as f64,
+            )
         };
         self.critic_loss = 0.0;
         self.actor_loss = 0.0;
@@ -43,14 +46,18 @@ pub struct MetricsWriter {
     file: std::io::BufWriter<std::fs::File>,
 }
 
-pub const HEADER: &str =
-    "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
+pub const HEADER: &str = "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
 
 impl MetricsWriter {
     /// Appends to an existing file (resume) or starts one with the header.
     pub fn open(path: &Path) -> std::io::Result<MetricsWriter> {
         let exists = path.exists();
-        let mut file = std::io::BufWriter::new(std::fs::OpenOptions::new().create(true).append(true).open(path)?);
+        let mut file = std::io::BufWriter::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)?,
+        );
         if !exists {
             writeln!(file, "{HEADER}")?;
         }
@@ -69,10 +76,17 @@ impl MetricsWriter {
         let (cl, al) = totals.take_losses();
         let a = 0.05;
         if !e.coverage.is_nan() {
-            totals.coverage_ema = if episode == 1 { e.coverage } else { (1.0 - a) * totals.coverage_ema + a * e.coverage };
+            totals.coverage_ema = if episode == 1 {
+                e.coverage
+            } else {
+                (1.0 - a) * totals.coverage_ema + a * e.coverage
+            };
         }
-        totals.reward_ema =
-            if episode == 1 { e.reward_per_step } else { (1.0 - a) * totals.reward_ema + a * e.reward_per_step };
+        totals.reward_ema = if episode == 1 {
+            e.reward_per_step
+        } else {
+            (1.0 - a) * totals.reward_ema + a * e.reward_per_step
+        };
         writeln!(
             self.file,
             "{episode},{actor},{},{},{},{},{cl},{al},{updates},{wall_s:.3}",

@@ -84,7 +84,11 @@ impl Learner {
     pub fn publish(&mut self, sink: &mut dyn Sink) -> anyhow::Result<()> {
         self.counters.weights_version += 1;
         self.maddpg.actor_params(&mut self.params);
-        sink.publish(WeightsMsg { version: self.counters.weights_version, params: &self.params, explore: self.explore() })?;
+        sink.publish(WeightsMsg {
+            version: self.counters.weights_version,
+            params: &self.params,
+            explore: self.explore(),
+        })?;
         Ok(())
     }
 
@@ -95,6 +99,8 @@ impl Learner {
         target_episodes: u64,
         mut progress: impl FnMut(&Learner, &Totals),
     ) -> anyhow::Result<()> {
+        std::fs::create_dir_all(&self.run_dir)
+            .with_context(|| format!("creating {}", self.run_dir.display()))?;
         let mut metrics = MetricsWriter::open(&self.run_dir.join("metrics.csv"))?;
         let start = Instant::now() - Duration::from_secs_f64(self.counters.wall_s);
         let b = self.config.maddpg.batch_size as usize;
@@ -108,13 +114,21 @@ impl Learner {
             // Block: take only the batches the limiter lets in; the rest wait in the transport,
             // which holds the actors back. Drop: take everything, drop what does not fit.
             let max_batches = match on_full {
-                OnFull::Block => self.limiter.insertable(MAX_BATCHES_PER_RECEIVE * batch_rows) / batch_rows,
+                OnFull::Block => {
+                    self.limiter
+                        .insertable(MAX_BATCHES_PER_RECEIVE * batch_rows)
+                        / batch_rows
+                }
                 OnFull::Drop => MAX_BATCHES_PER_RECEIVE,
             };
             let can_insert = max_batches > 0;
             if can_insert {
                 // Wait for data only when there is nothing else to do.
-                let timeout = if can_sample { Duration::ZERO } else { Duration::from_millis(100) };
+                let timeout = if can_sample {
+                    Duration::ZERO
+                } else {
+                    Duration::from_millis(100)
+                };
                 let waited = Instant::now();
                 let replay = &mut self.replay;
                 let limiter = &mut self.limiter;
@@ -151,7 +165,7 @@ impl Learner {
                 if !can_insert {
                     self.limiter.record_insert_blocked(t0.elapsed());
                 }
-                if self.counters.updates % u64::from(self.config.maddpg.updates_per_publish) == 0 {
+                if self.counters.updates.is_multiple_of(u64::from(self.config.maddpg.updates_per_publish)) {
                     self.publish(transport)?;
                 }
             }
@@ -160,16 +174,33 @@ impl Learner {
             for (actor, ep) in pending {
                 self.counters.episodes += 1;
                 self.counters.wall_s = start.elapsed().as_secs_f64();
-                metrics.write(self.counters.episodes, actor, &ep, &mut totals, self.counters.updates, self.counters.wall_s)?;
+                metrics.write(
+                    self.counters.episodes,
+                    actor,
+                    &ep,
+                    &mut totals,
+                    self.counters.updates,
+                    self.counters.wall_s,
+                )?;
                 let e = self.counters.episodes;
-                let lr_a = lr_at(self.config.maddpg.actor_lr, &self.config.maddpg.lr_schedule, e);
-                let lr_c = lr_at(self.config.maddpg.critic_lr, &self.config.maddpg.lr_schedule, e);
+                let lr_a = lr_at(
+                    self.config.maddpg.actor_lr,
+                    &self.config.maddpg.lr_schedule,
+                    e,
+                );
+                let lr_c = lr_at(
+                    self.config.maddpg.critic_lr,
+                    &self.config.maddpg.lr_schedule,
+                    e,
+                );
                 self.maddpg.set_learning_rates(lr_a, lr_c);
                 if e == self.config.noise.off_after_episode {
                     self.publish(transport)?;
                 }
             }
-            if self.counters.episodes >= last_checkpoint + self.config.train.checkpoint_every_episodes {
+            if self.counters.episodes
+                >= last_checkpoint + self.config.train.checkpoint_every_episodes
+            {
                 last_checkpoint = self.counters.episodes;
                 self.checkpoint()?;
             }
@@ -184,15 +215,18 @@ impl Learner {
         let b = self.config.maddpg.batch_size as usize;
         let progress = self.counters.episodes as f64 / self.config.train.episodes.max(1) as f64;
         let beta = self.replay.beta_at(progress);
-        self.replay.sample(b, beta, &mut self.sample_rng, &mut self.batch)?;
+        self.replay
+            .sample(b, beta, &mut self.sample_rng, &mut self.batch)?;
         self.limiter.sample(b);
         let stats = self.maddpg.update(&self.batch, &mut self.priorities)?;
-        self.replay.update_priorities(&self.batch.keys, &self.priorities)?;
+        self.replay
+            .update_priorities(&self.batch.keys, &self.priorities)?;
         self.counters.updates += 1;
         Ok(stats)
     }
 
     pub fn checkpoint(&self) -> anyhow::Result<()> {
-        checkpoint::save(&self.run_dir, self).with_context(|| format!("checkpoint in {}", self.run_dir.display()))
+        checkpoint::save(&self.run_dir, self)
+            .with_context(|| format!("checkpoint in {}", self.run_dir.display()))
     }
 }

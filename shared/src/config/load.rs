@@ -42,17 +42,20 @@ impl ConfigBuilder {
     }
 
     pub fn build(self) -> Result<Config, ConfigError> {
-        let mut tree: Table = DEFAULT_TOML
-            .parse()
-            .map_err(|e: toml::de::Error| ConfigError::Syntax {
-                path: "<embedded default.toml>".into(),
-                message: one_line(&e.to_string()),
-            })?;
+        let mut tree: Table =
+            DEFAULT_TOML
+                .parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: "<embedded default.toml>".into(),
+                    message: one_line(&e.to_string()),
+                })?;
         for (origin, text) in &self.layers {
-            let layer: Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
-                path: origin.clone(),
-                message: one_line(&e.to_string()),
-            })?;
+            let layer: Table = text
+                .parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: origin.clone(),
+                    message: one_line(&e.to_string()),
+                })?;
             merge(&mut tree, layer);
         }
         for assignment in &self.overrides {

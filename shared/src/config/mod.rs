@@ -245,9 +245,15 @@ pub enum PriorityReduce {
 pub enum LrSchedule {
     Constant,
     /// lr · factor from `at_episode` on (the paper: 5 000 of 25 000).
-    StepDecay { at_episode: u64, factor: f64 },
+    StepDecay {
+        at_episode: u64,
+        factor: f64,
+    },
     /// Cosine from lr down to lr · min_factor over `episodes`.
-    Cosine { episodes: u64, min_factor: f64 },
+    Cosine {
+        episodes: u64,
+        min_factor: f64,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

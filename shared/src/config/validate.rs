@@ -89,7 +89,11 @@ impl Config {
         if l.rings > 4 {
             c.push(
                 "layout.rings",
-                Problem::OutOfRange { value: l.rings.into(), min: 0.0, max: 4.0 },
+                Problem::OutOfRange {
+                    value: l.rings.into(),
+                    min: 0.0,
+                    max: 4.0,
+                },
             );
         }
         if l.boresights_deg.is_empty() {
@@ -100,8 +104,14 @@ impl Config {
         }
         c.positive("layout.bs_height_m", l.bs_height_m);
         c.non_negative("layout.user_height_m", l.user_height_m);
-        if l.user_height_m.is_finite() && l.bs_height_m.is_finite() && l.user_height_m >= l.bs_height_m {
-            c.inconsistent("layout.user_height_m", "must be below layout.bs_height_m".into());
+        if l.user_height_m.is_finite()
+            && l.bs_height_m.is_finite()
+            && l.user_height_m >= l.bs_height_m
+        {
+            c.inconsistent(
+                "layout.user_height_m",
+                "must be below layout.bs_height_m".into(),
+            );
         }
 
         let a = &self.antenna;
@@ -124,11 +134,17 @@ impl Config {
         c.range("traffic.surge_factor_min", t.surge_factor_min, 1.0, 100.0);
         c.range("traffic.surge_factor_max", t.surge_factor_max, 1.0, 100.0);
         if t.surge_factor_max < t.surge_factor_min {
-            c.inconsistent("traffic.surge_factor_max", "must be ≥ traffic.surge_factor_min".into());
+            c.inconsistent(
+                "traffic.surge_factor_max",
+                "must be ≥ traffic.surge_factor_min".into(),
+            );
         }
         c.at_least_one("traffic.surge_steps_min", t.surge_steps_min.into());
         if t.surge_steps_max < t.surge_steps_min {
-            c.inconsistent("traffic.surge_steps_max", "must be ≥ traffic.surge_steps_min".into());
+            c.inconsistent(
+                "traffic.surge_steps_max",
+                "must be ≥ traffic.surge_steps_min".into(),
+            );
         }
         c.positive("traffic.demand_cap_mbps", t.demand_cap_mbps);
         if t.classes.is_empty() {
@@ -143,7 +159,9 @@ impl Config {
             match k.kind {
                 TrafficKind::LogNormal => match k.log_sigma {
                     Some(s) => c.range(&f("log_sigma"), s, 0.0, 5.0),
-                    None => c.inconsistent(&f("log_sigma"), "required for kind = \"log_normal\"".into()),
+                    None => {
+                        c.inconsistent(&f("log_sigma"), "required for kind = \"log_normal\"".into())
+                    }
                 },
                 TrafficKind::OnOff => {
                     match k.on_mbps {
@@ -153,7 +171,9 @@ impl Config {
                                 c.inconsistent(&f("on_mbps"), "must exceed mean_mbps".into());
                             }
                         }
-                        None => c.inconsistent(&f("on_mbps"), "required for kind = \"on_off\"".into()),
+                        None => {
+                            c.inconsistent(&f("on_mbps"), "required for kind = \"on_off\"".into())
+                        }
                     }
                     if let Some(off) = k.off_mbps {
                         c.non_negative(&f("off_mbps"), off);
@@ -163,13 +183,19 @@ impl Config {
                     }
                     match k.mean_on_steps {
                         Some(s) => c.range(&f("mean_on_steps"), s, 1.0, 1e6),
-                        None => c.inconsistent(&f("mean_on_steps"), "required for kind = \"on_off\"".into()),
+                        None => c.inconsistent(
+                            &f("mean_on_steps"),
+                            "required for kind = \"on_off\"".into(),
+                        ),
                     }
                 }
             }
         }
         if !t.classes.is_empty() && share_sum.is_finite() && (share_sum - 1.0).abs() > 1e-6 {
-            c.inconsistent("traffic.classes", format!("shares must sum to 1, they sum to {share_sum}"));
+            c.inconsistent(
+                "traffic.classes",
+                format!("shares must sum to 1, they sum to {share_sum}"),
+            );
         }
 
         let s = &self.cells;
@@ -183,7 +209,10 @@ impl Config {
         if v.count > MAX_UAVS {
             c.inconsistent(
                 "uav.count",
-                format!("{} UAVs do not fit the observation and wire layout (at most {MAX_UAVS})", v.count),
+                format!(
+                    "{} UAVs do not fit the observation and wire layout (at most {MAX_UAVS})",
+                    v.count
+                ),
             );
         }
         c.positive("uav.altitude_m", v.altitude_m);
@@ -202,7 +231,10 @@ impl Config {
         c.non_negative("channel.eta_los_db", ch.eta_los_db);
         c.non_negative("channel.eta_nlos_db", ch.eta_nlos_db);
         c.any("channel.rician_k_db", ch.rician_k_db);
-        c.any("channel.gbs_pathloss_intercept_db", ch.gbs_pathloss_intercept_db);
+        c.any(
+            "channel.gbs_pathloss_intercept_db",
+            ch.gbs_pathloss_intercept_db,
+        );
         c.positive("channel.gbs_pathloss_slope_db", ch.gbs_pathloss_slope_db);
         c.positive("channel.gbs_min_distance_m", ch.gbs_min_distance_m);
         c.non_negative("channel.shadowing_sigma_db", ch.shadowing_sigma_db);
@@ -229,10 +261,18 @@ impl Config {
 
         let b = &self.baselines;
         c.at_least_one("baselines.knn_restarts", b.knn_restarts.into());
-        c.range("baselines.knn_power_fraction", b.knn_power_fraction, 0.0, 1.0);
+        c.range(
+            "baselines.knn_power_fraction",
+            b.knn_power_fraction,
+            0.0,
+            1.0,
+        );
         c.at_least_one("baselines.greedy_headings", b.greedy_headings.into());
         if b.greedy_power_levels.is_empty() {
-            c.inconsistent("baselines.greedy_power_levels", "needs at least one level".into());
+            c.inconsistent(
+                "baselines.greedy_power_levels",
+                "needs at least one level".into(),
+            );
         }
         for (i, p) in b.greedy_power_levels.iter().enumerate() {
             c.range(&format!("baselines.greedy_power_levels[{i}]"), *p, 0.0, 1.0);
@@ -241,7 +281,10 @@ impl Config {
         let m = &self.maddpg;
         c.range("maddpg.gamma", m.gamma, 0.0, 1.0);
         c.range("maddpg.tau", m.tau, 1e-9, 1.0);
-        for (name, layers) in [("maddpg.actor_hidden", &m.actor_hidden), ("maddpg.critic_hidden", &m.critic_hidden)] {
+        for (name, layers) in [
+            ("maddpg.actor_hidden", &m.actor_hidden),
+            ("maddpg.critic_hidden", &m.critic_hidden),
+        ] {
             if layers.is_empty() {
                 c.inconsistent(name, "needs at least one hidden layer".into());
             }
@@ -257,8 +300,13 @@ impl Config {
         c.at_least_one("maddpg.updates_per_publish", m.updates_per_publish.into());
         match m.lr_schedule {
             LrSchedule::Constant => {}
-            LrSchedule::StepDecay { factor, .. } => c.range("maddpg.lr_schedule.factor", factor, 0.0, 1.0),
-            LrSchedule::Cosine { episodes, min_factor } => {
+            LrSchedule::StepDecay { factor, .. } => {
+                c.range("maddpg.lr_schedule.factor", factor, 0.0, 1.0)
+            }
+            LrSchedule::Cosine {
+                episodes,
+                min_factor,
+            } => {
                 c.at_least_one("maddpg.lr_schedule.episodes", episodes);
                 c.range("maddpg.lr_schedule.min_factor", min_factor, 0.0, 1.0);
             }
@@ -279,26 +327,38 @@ impl Config {
         c.positive("replay.epsilon", r.epsilon);
 
         let rl = &self.rate_limiter;
-        c.at_least_one("rate_limiter.min_size_to_sample", rl.min_size_to_sample.into());
+        c.at_least_one(
+            "rate_limiter.min_size_to_sample",
+            rl.min_size_to_sample.into(),
+        );
         c.positive("rate_limiter.samples_per_insert", rl.samples_per_insert);
         c.non_negative("rate_limiter.error_buffer", rl.error_buffer);
         if rl.min_size_to_sample > r.capacity {
             c.inconsistent(
                 "rate_limiter.min_size_to_sample",
-                format!("{} exceeds replay.capacity = {}", rl.min_size_to_sample, r.capacity),
+                format!(
+                    "{} exceeds replay.capacity = {}",
+                    rl.min_size_to_sample, r.capacity
+                ),
             );
         }
         if m.batch_size > rl.min_size_to_sample {
             c.inconsistent(
                 "maddpg.batch_size",
-                format!("{} exceeds rate_limiter.min_size_to_sample = {}", m.batch_size, rl.min_size_to_sample),
+                format!(
+                    "{} exceeds rate_limiter.min_size_to_sample = {}",
+                    m.batch_size, rl.min_size_to_sample
+                ),
             );
         }
 
         let tr = &self.train;
         c.at_least_one("train.episodes", tr.episodes);
         c.at_least_one("train.envs_per_actor", tr.envs_per_actor.into());
-        c.at_least_one("train.checkpoint_every_episodes", tr.checkpoint_every_episodes);
+        c.at_least_one(
+            "train.checkpoint_every_episodes",
+            tr.checkpoint_every_episodes,
+        );
         c.at_least_one("train.eval_episodes", tr.eval_episodes.into());
 
         let i = &self.ipc;

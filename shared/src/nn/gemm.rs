@@ -7,12 +7,15 @@
 //!
 //! Two kernels exist so that the bench can compare them on the MADDPG shapes:
 //! - [`Kernel::MatrixMultiply`] calls `matrixmultiply::sgemm` directly (packing + a microkernel
-//!   picked at run time: AVX+FMA on x86-64 even though the workspace is built for baseline
-//!   x86-64; threaded over the physical cores, `MATMUL_NUM_THREADS` overrides).
+//!   picked at run time, AVX-512F, else AVX2+FMA, else AVX, else SSE2, so the workspace's
+//!   baseline x86-64 build still gets the wide kernels; threaded over the physical cores,
+//!   `MATMUL_NUM_THREADS` overrides).
 //! - [`Kernel::Nalgebra`] wraps the same buffers as strided `nalgebra` views and calls
 //!   `Matrix::gemm`. For dynamic matrices with every dimension above 5 nalgebra forwards to the
 //!   same `matrixmultiply::sgemm`; below that (the critic's 256 → 1 head, the actor's 128 → 3) it
-//!   runs its own column-by-column loop.
+//!   runs its own column-by-column loop, which in 0.34.2 reads and writes out of bounds on
+//!   columns with a row stride above 1 (dimforge/nalgebra#1616); the wrapper transposes the
+//!   problem or copies an operand to column-major so that this never happens.
 //!
 //! The bench (`shared/benches/nn.rs`) measured both; [`Kernel::DEFAULT`] is the winner.
 
@@ -358,7 +361,7 @@ mod tests {
         b: &MatRef<'_>,
         beta: f32,
         c0: &[f32],
-        c_rs: usize,
+        (c_rs, c_cs): (usize, usize),
     ) -> Vec<f64> {
         let (m, k, n) = (a.rows, a.cols, b.cols);
         let mut out = vec![0.0f64; m * n];
@@ -372,7 +375,7 @@ mod tests {
                 let prev = if beta == 0.0 {
                     0.0
                 } else {
-                    f64::from(beta) * f64::from(c0[i * c_rs + j])
+                    f64::from(beta) * f64::from(c0[i * c_rs + j * c_cs])
                 };
                 out[i * n + j] = f64::from(alpha) * s + prev;
             }
@@ -393,9 +396,11 @@ mod tests {
     }
 
     /// Every combination of transposed operands, β ∈ {0, 1, ½}, α ≠ 1, shapes on both sides of
-    /// nalgebra's small-dimension threshold (5), against the f64 loop.
+    /// nalgebra's small-dimension threshold (5), and C stored row-major, column-major or with
+    /// both strides above 1 (which forces the nalgebra wrapper's copy-out path), all inside a
+    /// larger buffer whose other elements must stay untouched; against the f64 loop.
     #[test]
-    fn both_kernels_match_naive_product_for_all_transposes() {
+    fn both_kernels_match_naive_product_for_all_layouts() {
         let shapes = [
             (1, 1, 1),
             (3, 4, 2),
@@ -406,52 +411,48 @@ mod tests {
         ];
         for kernel in Kernel::ALL {
             for &(m, k, n) in &shapes {
+                let c_layouts = [(n + 3, 1), (1, m + 2), (2 * n + 1, 2)];
                 for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
-                    for beta in [0.0f32, 1.0, 0.5] {
-                        let a_buf = filled(m * k, 1);
-                        let b_buf = filled(k * n, 2);
-                        let a = if ta {
-                            MatRef::row_major(&a_buf, k, m).t()
-                        } else {
-                            MatRef::row_major(&a_buf, m, k)
-                        };
-                        let b = if tb {
-                            MatRef::row_major(&b_buf, n, k).t()
-                        } else {
-                            MatRef::row_major(&b_buf, k, n)
-                        };
-                        // C lives inside a wider buffer (row stride n + 3) to exercise strides.
-                        let rs = n + 3;
-                        let mut c_buf = filled(m * rs, 3);
-                        if beta == 0.0 {
-                            // β = 0 must not read C: poison it.
-                            c_buf.iter_mut().for_each(|x| *x = f32::NAN);
-                        }
-                        let want = reference(0.75, &a, &b, beta, &c_buf, rs);
-                        let c_pad_before: Vec<f32> = c_buf.clone();
-                        gemm(
-                            kernel,
-                            0.75,
-                            a,
-                            b,
-                            beta,
-                            MatMut::new(&mut c_buf, m, n, rs, 1),
-                        );
-                        for i in 0..m {
-                            for j in 0..n {
-                                let got = f64::from(c_buf[i * rs + j]);
-                                let w = want[i * n + j];
-                                assert!(
-                                    (got - w).abs() <= 1e-5 * (1.0 + w.abs()),
-                                    "{kernel:?} {m}×{k}×{n} ta={ta} tb={tb} β={beta}: ({i},{j}) {got} vs {w}"
-                                );
+                    for (c_rs, c_cs) in c_layouts {
+                        for beta in [0.0f32, 1.0, 0.5] {
+                            let a_buf = filled(m * k, 1);
+                            let b_buf = filled(k * n, 2);
+                            let a = if ta {
+                                MatRef::row_major(&a_buf, k, m).t()
+                            } else {
+                                MatRef::row_major(&a_buf, m, k)
+                            };
+                            let b = if tb {
+                                MatRef::row_major(&b_buf, n, k).t()
+                            } else {
+                                MatRef::row_major(&b_buf, k, n)
+                            };
+                            let mut c_buf = filled(span(m, n, c_rs, c_cs) + 2, 3);
+                            if beta == 0.0 {
+                                // β = 0 must not read C: poison it.
+                                c_buf.iter_mut().for_each(|x| *x = f32::NAN);
                             }
-                            // Padding columns untouched.
-                            for j in n..rs {
-                                let (x, y) = (c_buf[i * rs + j], c_pad_before[i * rs + j]);
+                            let want = reference(0.75, &a, &b, beta, &c_buf, (c_rs, c_cs));
+                            let before = c_buf.clone();
+                            let c = MatMut::new(&mut c_buf, m, n, c_rs, c_cs);
+                            gemm(kernel, 0.75, a, b, beta, c);
+                            let mut in_c = vec![false; before.len()];
+                            for i in 0..m {
+                                for j in 0..n {
+                                    let at = i * c_rs + j * c_cs;
+                                    in_c[at] = true;
+                                    let (got, w) = (f64::from(c_buf[at]), want[i * n + j]);
+                                    assert!(
+                                        (got - w).abs() <= 1e-5 * (1.0 + w.abs()),
+                                        "{kernel:?} {m}×{k}×{n} ta={ta} tb={tb} C strides \
+                                         ({c_rs},{c_cs}) β={beta}: ({i},{j}) {got} vs {w}"
+                                    );
+                                }
+                            }
+                            for (at, (x, y)) in c_buf.iter().zip(&before).enumerate() {
                                 assert!(
-                                    x.to_bits() == y.to_bits(),
-                                    "{kernel:?} wrote padding ({i},{j})"
+                                    in_c[at] || x.to_bits() == y.to_bits(),
+                                    "{kernel:?} {m}×{k}×{n} C strides ({c_rs},{c_cs}): wrote {at}"
                                 );
                             }
                         }
