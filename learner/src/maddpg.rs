@@ -2,29 +2,35 @@
 //! sec. IV), readable top to bottom, in the style of CleanRL.
 //!
 //! For each UAV i: an actor μ_i(o_i) → a_i ∈ [−1, 1]³ (tanh head) that sees only its own
-//! observation, and a critic Q_i(s, a_1, …, a_N) that sees the global state and every action.
+//! observation, and a critic Q_i(s, a_1, …, a_N) that sees the global state (or, as a setting, the
+//! joint observations o_1..o_N) and every action.
 //! One update, on a batch B drawn from the joint prioritized replay:
 //!
 //! 1. a'_j = μ'_j(o'_j) for every j (target actors);
 //! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics). Episodes end only by the time
 //!    limit T, a truncation: the target bootstraps through it (the state carries no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
-//! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N), the other agents' actions
-//!    from the batch, through the just-updated critic;
+//! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
+//!    when `action_l2` > 0), the other agents' actions from the batch, through the just-updated
+//!    critic;
 //! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ';
 //! 6. new priority of each row: max_i |δ_i| + ε (or the mean over i, a setting).
 
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
-use uavnes_shared::config::{Config, PriorityReduce};
+use uavnes_shared::config::{Config, CriticInput, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Cache, Head, Mlp, MlpShape, polyak};
+use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
+
+/// Bound of the uniform init of both heads.
+const HEAD_INIT: f32 = 3e-3;
 use uavnes_shared::transition::RowLayout;
 
 /// The hyperparameters of the update, each named once (config `[maddpg]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hyper {
+    pub critic_input: CriticInput,
     /// γ, discount.
     pub gamma: f32,
     /// τ, Polyak rate.
@@ -33,6 +39,8 @@ pub struct Hyper {
     pub critic_lr: f64,
     pub actor_grad_clip: f32,
     pub critic_grad_clip: f32,
+    /// λ of the λ·mean‖a_i‖² actor penalty.
+    pub action_l2: f32,
     pub priority: PriorityReduce,
     /// ε of the priority |δ| + ε.
     pub epsilon: f64,
@@ -42,12 +50,14 @@ impl Hyper {
     pub fn from_config(c: &Config) -> Hyper {
         let m = &c.maddpg;
         Hyper {
+            critic_input: m.critic_input,
             gamma: m.gamma as f32,
             tau: m.tau as f32,
             actor_lr: m.actor_lr,
             critic_lr: m.critic_lr,
             actor_grad_clip: m.actor_grad_clip as f32,
             critic_grad_clip: m.critic_grad_clip as f32,
+            action_l2: m.action_l2 as f32,
             priority: m.priority,
             epsilon: c.replay.epsilon,
         }
@@ -149,8 +159,15 @@ impl Maddpg {
         let hyper = Hyper::from_config(c);
         let agents = (0..d.n_uavs)
             .map(|_| {
-                let actor = Mlp::new(actor_shape(c, d.obs), rng);
-                let critic = Mlp::new(critic_shape(c, d.critic_input()), rng);
+                // DDPG's head init (Lillicrap et al. 2016, §7): first actions near mid-range,
+                // tanh unsaturated, first Q estimates near 0.
+                let actor =
+                    Mlp::with_head_init(actor_shape(c, d.obs), HeadInit::Uniform(HEAD_INIT), rng);
+                let critic = Mlp::with_head_init(
+                    critic_shape(c, d.critic_input(c.maddpg.critic_input)),
+                    HeadInit::Uniform(HEAD_INIT),
+                    rng,
+                );
                 Agent {
                     actor_opt: Adam::new(actor.n_params(), hyper.actor_lr as f32),
                     critic_opt: Adam::new(critic.n_params(), hyper.critic_lr as f32),
@@ -213,8 +230,12 @@ impl Maddpg {
                 row_len: l.len,
             });
         }
-        let xw = d.critic_input();
-        let a_at = d.state;
+        let xw = d.critic_input(self.hyper.critic_input);
+        let a_at = d.critic_context(self.hyper.critic_input);
+        let (ctx, next_ctx) = match self.hyper.critic_input {
+            CriticInput::GlobalState => (l.state.clone(), l.next_state.clone()),
+            CriticInput::JointObservations => (l.obs.clone(), l.next_obs.clone()),
+        };
         let buf = &mut self.buf;
         buf.x.resize(b * xw, 0.0);
         buf.x_next.resize(b * xw, 0.0);
@@ -233,9 +254,9 @@ impl Maddpg {
         // Gather the columns of the batch: x = [s | a], next states and observations, rewards.
         for (r, row) in batch.rows.chunks_exact(l.len).enumerate() {
             let x = &mut buf.x[r * xw..(r + 1) * xw];
-            x[..d.state].copy_from_slice(&row[l.state.clone()]);
+            x[..a_at].copy_from_slice(&row[ctx.clone()]);
             x[a_at..].copy_from_slice(&row[l.action.clone()]);
-            buf.x_next[r * xw..r * xw + d.state].copy_from_slice(&row[l.next_state.clone()]);
+            buf.x_next[r * xw..r * xw + a_at].copy_from_slice(&row[next_ctx.clone()]);
             for i in 0..n {
                 buf.obs[i][r * d.obs..(r + 1) * d.obs].copy_from_slice(&row[l.agent_obs(i)]);
                 buf.next_obs[i][r * d.obs..(r + 1) * d.obs]

@@ -1,6 +1,6 @@
 //! The sizes every network, row and wire message is built from, derived once from the config.
 
-use crate::config::Config;
+use crate::config::{Config, CriticInput};
 
 /// Per-agent action: (v_x, v_y, P).
 pub const ACTION_DIM: usize = 3;
@@ -48,9 +48,17 @@ impl Dims {
         )
     }
 
-    /// Input width of one centralised critic: s and all N actions.
-    pub fn critic_input(&self) -> usize {
-        self.state + self.n_uavs * ACTION_DIM
+    /// Width of what a critic sees besides the actions: s, or o_1..o_N.
+    pub fn critic_context(&self, kind: CriticInput) -> usize {
+        match kind {
+            CriticInput::GlobalState => self.state,
+            CriticInput::JointObservations => self.n_uavs * self.obs,
+        }
+    }
+
+    /// Input width of one centralised critic: its context and all N actions.
+    pub fn critic_input(&self, kind: CriticInput) -> usize {
+        self.critic_context(kind) + self.n_uavs * ACTION_DIM
     }
 
     /// The joint action a = (a_1..a_N).

@@ -256,9 +256,20 @@ pub enum LrSchedule {
     },
 }
 
+/// What a centralised critic sees besides the joint action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticInput {
+    /// s: every user, every cell, every UAV (SCENARIO.md's global state).
+    GlobalState,
+    /// o_1..o_N concatenated ("critic receives concatenated joint observations", sec. IV-B).
+    JointObservations,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Maddpg {
+    pub critic_input: CriticInput,
     /// γ.
     pub gamma: f64,
     /// τ.
@@ -270,6 +281,9 @@ pub struct Maddpg {
     pub batch_size: u32,
     pub actor_grad_clip: f64,
     pub critic_grad_clip: f64,
+    /// λ of the actor penalty λ·mean‖a_i‖² on the tanh outputs, which keeps them off
+    /// saturation (Andrychowicz et al. 2017 use it for DDPG); 0 is the paper's loss.
+    pub action_l2: f64,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,

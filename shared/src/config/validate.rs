@@ -297,6 +297,7 @@ impl Config {
         c.at_least_one("maddpg.batch_size", m.batch_size.into());
         c.positive("maddpg.actor_grad_clip", m.actor_grad_clip);
         c.positive("maddpg.critic_grad_clip", m.critic_grad_clip);
+        c.non_negative("maddpg.action_l2", m.action_l2);
         c.at_least_one("maddpg.updates_per_publish", m.updates_per_publish.into());
         match m.lr_schedule {
             LrSchedule::Constant => {}
@@ -368,6 +369,23 @@ impl Config {
         c.at_least_one("ipc.heartbeat_ms", i.heartbeat_ms);
         if i.peer_timeout_ms <= i.heartbeat_ms {
             c.inconsistent("ipc.peer_timeout_ms", "must exceed ipc.heartbeat_ms".into());
+        }
+        // The per-actor arrays of the wire's LearnerStats are this long.
+        if i.max_actors as usize > crate::wire::MAX_ACTORS {
+            c.inconsistent(
+                "ipc.max_actors",
+                format!("{} exceeds {}", i.max_actors, crate::wire::MAX_ACTORS),
+            );
+        }
+        // One batch holds at least one step of every env of an actor.
+        if i.batch_rows < tr.envs_per_actor {
+            c.inconsistent(
+                "ipc.batch_rows",
+                format!(
+                    "{} is below train.envs_per_actor = {}",
+                    i.batch_rows, tr.envs_per_actor
+                ),
+            );
         }
         c.errors
     }
