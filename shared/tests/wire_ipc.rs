@@ -16,7 +16,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{BackpressureStrategy, LogLevel, set_log_level};
 use uavnes_shared::wire::{
-    self, Control, ControlClient, ControlServer, EpisodeStats, FORMAT_VERSION, HeaderError,
+    self, Control, ControlClient, ControlServer, EpisodeRecord, FORMAT_VERSION, HeaderError,
     LearnerStats, NodeRole, Recv, RefuseReason, RunId, StatsPublisher, StatsSubscriber,
     TransitionHeader, TransitionPublisher, TransitionSubscriber, WeightsPublisher,
     WeightsSubscriber, WireError, WireParams, create_node,
@@ -155,7 +155,12 @@ fn learner(run: RunId, p: WireParams, n_actors: usize) -> LearnerResult {
                 }) => {
                     assert_eq!(fingerprint, FP);
                     subs.push(TransitionSubscriber::open(&node, &run, actor_id, &p).unwrap());
-                    ctl.send(Control::Accept { actor_id, pid }).unwrap();
+                    ctl.send(Control::Accept {
+                        actor_id,
+                        pid,
+                        run_seed: 7,
+                    })
+                    .unwrap();
                 }
                 Recv::Msg(Control::Leave { .. }) => left += 1,
                 other => panic!("unexpected control message {other:?}"),
@@ -209,7 +214,8 @@ fn actor(run: RunId, p: WireParams, id: u32, batches: u64) -> wire::PublisherCou
     let node = create_node(&run, NodeRole::Actor(id)).unwrap();
     let ctl = ControlClient::open(&node, &run, &p).unwrap();
     let tx = TransitionPublisher::create(&node, &run, id, &p).unwrap();
-    ctl.join(id, FP, Duration::from_secs(3)).unwrap();
+    let accepted = ctl.join(id, FP, Duration::from_secs(3)).unwrap();
+    assert_eq!((accepted.actor_id, accepted.run_seed), (id, 7));
     tx.wait_connected(Duration::from_secs(3)).unwrap();
     for seq in 0..batches {
         let rows = rows_of(seq);
@@ -222,18 +228,29 @@ fn actor(run: RunId, p: WireParams, id: u32, batches: u64) -> wire::PublisherCou
         }
         // SAFETY: every row was written above.
         let batch = unsafe { loan.assume_init() };
-        let mut stats = EpisodeStats::default();
+        let mut episodes = Vec::new();
         if seq % 10 == 9 {
-            stats.add_episode(1.5, 0.25, 10.0, 100.0);
+            episodes.push(EpisodeRecord {
+                return_per_step: 1.5,
+                coverage: 0.25,
+                uav_energy_j: 10.0,
+                system_energy_j: 100.0,
+                steps_with_sleeping_users: 3,
+                ..Default::default()
+            });
         }
-        let out = batch.send(seq / 20, &stats).unwrap();
+        let out = batch.send(seq / 20, &episodes).unwrap();
+        assert_eq!(out.episodes_sent, episodes.len());
         assert!(out.delivered, "batch {seq} of actor {id} not delivered");
         assert_eq!(out.seq, seq);
     }
     assert!(
         ctl.send(Control::Leave {
             actor_id: id,
-            pid: std::process::id()
+            pid: std::process::id(),
+            batches_delivered: batches,
+            rows_delivered: tx.counters().delivered_rows,
+            rows_undelivered: 0,
         })
         .unwrap()
     );
@@ -274,6 +291,7 @@ fn two_actors_stream_every_row() {
         assert_eq!(c.last_policy_version, (n - 1) / 20);
         assert_eq!(c.episodes.episodes_finished, (n / 10) as u32);
         assert!((c.episodes.sum_return - 1.5 * (n / 10) as f64).abs() < 1e-9);
+        assert!((c.episodes.sum_coverage - 0.25 * (n / 10) as f64).abs() < 1e-9);
         assert_eq!(s.delivered_batches, n);
         assert_eq!(s.undelivered_batches, 0);
         eprintln!(
@@ -314,16 +332,22 @@ fn join_refused_on_fingerprint_mismatch_and_taken_id() {
                                 actor_id,
                                 pid,
                                 reason: RefuseReason::FingerprintMismatch,
+                                learner_fingerprint: FP,
                             }
                         } else if taken.contains(&actor_id) {
                             Control::Refuse {
                                 actor_id,
                                 pid,
                                 reason: RefuseReason::IdTaken,
+                                learner_fingerprint: FP,
                             }
                         } else {
                             taken.push(actor_id);
-                            Control::Accept { actor_id, pid }
+                            Control::Accept {
+                                actor_id,
+                                pid,
+                                run_seed: 1,
+                            }
                         };
                         ctl.send(reply).unwrap();
                         answered += 1;
@@ -347,6 +371,7 @@ fn join_refused_on_fingerprint_mismatch_and_taken_id() {
         Err(WireError::Refused {
             actor_id: 1,
             reason: RefuseReason::FingerprintMismatch,
+            learner_fingerprint: FP,
         }) => {}
         other => panic!("expected a fingerprint refusal, got {other:?}"),
     }
@@ -355,6 +380,7 @@ fn join_refused_on_fingerprint_mismatch_and_taken_id() {
         Err(WireError::Refused {
             actor_id: 0,
             reason: RefuseReason::IdTaken,
+            ..
         }) => {}
         other => panic!("expected an id-taken refusal, got {other:?}"),
     }
@@ -371,7 +397,7 @@ fn bad_headers_are_rejected_unread() {
     let lnode = create_node(&run, NodeRole::Learner).unwrap();
     let anode = create_node(&run, NodeRole::Actor(1)).unwrap();
     let sub = TransitionSubscriber::open(&lnode, &run, 1, &p).unwrap();
-    let none = EpisodeStats::default();
+    let none: [EpisodeRecord; 0] = [];
 
     // An actor built from another config: fingerprint mismatch.
     {
@@ -512,14 +538,14 @@ fn weights_late_joiner_gets_the_current_version() {
             let wp = WeightsPublisher::create(&node, &run, &p, N).unwrap();
             for v in 1..=3u64 {
                 let params: Vec<f32> = (0..N).map(|i| w(v, i)).collect();
-                assert_eq!(wp.publish(v, &params).unwrap(), 0); // nobody listens yet
+                assert_eq!(wp.publish(v, &params, true).unwrap(), 0); // nobody listens yet
             }
             ready_tx.send(()).unwrap();
             loop {
                 match cmd_rx.recv_timeout(Duration::from_millis(5)) {
                     Ok(Cmd::Publish(v)) => {
                         let loan = wp.loan().unwrap();
-                        assert!(loan.write_from_fn(|i| w(v, i)).send(v).unwrap() >= 1);
+                        assert!(loan.write_from_fn(|i| w(v, i)).send(v, false).unwrap() >= 1);
                     }
                     Ok(Cmd::Stop) => break,
                     // The learner's periodic tick: history for late joiners.
@@ -536,6 +562,8 @@ fn weights_late_joiner_gets_the_current_version() {
             .iter()
             .enumerate()
             .all(|(i, &x)| x == w(h.version, i));
+        // Versions 1-3 were published exploring, 4 not.
+        assert_eq!(h.explore, u32::from(h.version < 4));
         (h.version, ok)
     };
     let first = ws
@@ -603,7 +631,7 @@ fn stalled_learner_bounds_send_and_costs_little_cpu() {
     let tx = TransitionPublisher::create(&anode, &run, 0, &p).unwrap();
     tx.wait_connected(Duration::from_secs(2)).unwrap();
     sub.update_connections().unwrap(); // the learner's side of the handshake (any wake does it)
-    let none = EpisodeStats::default();
+    let none: [EpisodeRecord; 0] = [];
     let rows = vec![0.5f32; 8 * 4];
     for _ in 0..2 {
         assert!(tx.send_rows(&rows, 0, &none).unwrap().delivered); // fills the buffer of 2
@@ -697,7 +725,7 @@ fn unattached_subscriber_discards_instead_of_blocking() {
     let sub = TransitionSubscriber::open(&lnode, &run, 0, &p).unwrap(); // before the publisher
     let tx = TransitionPublisher::create(&anode, &run, 0, &p).unwrap();
     tx.wait_connected(Duration::from_secs(2)).unwrap();
-    let none = EpisodeStats::default();
+    let none: [EpisodeRecord; 0] = [];
     assert!(tx.send_rows(&[1.0; 8], 0, &none).unwrap().delivered);
     assert!(tx.send_rows(&[1.0; 8], 0, &none).unwrap().delivered);
     let t0 = Instant::now();
@@ -731,15 +759,13 @@ fn vanished_subscriber_does_not_block() {
         let lnode = create_node(&run, NodeRole::Learner).unwrap();
         let _sub = TransitionSubscriber::open(&lnode, &run, 0, &p).unwrap();
         tx.wait_connected(Duration::from_secs(2)).unwrap();
-        let none = EpisodeStats::default();
+        let none: [EpisodeRecord; 0] = [];
         for _ in 0..2 {
             assert!(tx.send_rows(&[1.0; 8], 0, &none).unwrap().delivered);
         }
     } // learner gone, its buffer still full
     let t0 = Instant::now();
-    let out = tx
-        .send_rows(&[1.0; 8], 0, &EpisodeStats::default())
-        .unwrap();
+    let out = tx.send_rows(&[1.0; 8], 0, &[]).unwrap();
     assert!(!out.delivered);
     assert!(
         t0.elapsed() < Duration::from_millis(200),
@@ -832,7 +858,7 @@ fn killed_learner_does_not_hang_the_actor() {
     let tx = TransitionPublisher::create(&anode, &run, 0, &p).unwrap();
     let mut child = spawn_child(&run, "learner");
     tx.wait_connected(Duration::from_secs(2)).unwrap();
-    let none = EpisodeStats::default();
+    let none: [EpisodeRecord; 0] = [];
     for _ in 0..2 {
         assert!(tx.send_rows(&[1.0; 8], 0, &none).unwrap().delivered);
     }

@@ -17,9 +17,10 @@ use super::error::WireError;
 use super::qos::{
     CONTROL_DOWN_BUFFER, CONTROL_UP_BUFFER, ControlService, EventService, control_name,
     control_to_actors_name, control_to_learner_name, events, open_control_events,
-    open_control_to_actors, open_control_to_learner,
+    open_control_to_actors, open_control_to_learner, open_existing_control,
+    open_existing_control_events,
 };
-use super::types::{Control, ControlMsg};
+use super::types::{ANY_ACTOR, Control, ControlMsg, RefuseReason};
 use super::{PeerEvents, Recv, RunId, WireParams, drain_listener};
 
 fn receive_control(
@@ -159,12 +160,53 @@ impl ControlClient {
         params: &WireParams,
     ) -> Result<ControlClient, WireError> {
         params.validate()?;
-        let up_name = control_to_learner_name(run);
-        let down_name = control_to_actors_name(run);
-        let event_name = control_name(run);
         let up = open_control_to_learner(node, run, params)?;
         let down = open_control_to_actors(node, run, params)?;
         let ev = open_control_events(node, run, params)?;
+        Self::with_services(
+            node,
+            run,
+            up,
+            down,
+            ev,
+            params.control_timeout,
+            params.liveness_check,
+        )
+    }
+
+    /// Opens the control services of a running learner without knowing its config (for
+    /// `uavnes scale`): no requirements on their settings; an error if they do not exist.
+    pub fn open_existing(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        control_timeout: Duration,
+    ) -> Result<ControlClient, WireError> {
+        let up = open_existing_control(node, &control_to_learner_name(run))?;
+        let down = open_existing_control(node, &control_to_actors_name(run))?;
+        let ev = open_existing_control_events(node, run)?;
+        Self::with_services(
+            node,
+            run,
+            up,
+            down,
+            ev,
+            control_timeout,
+            Duration::from_millis(50),
+        )
+    }
+
+    fn with_services(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        up: ControlService,
+        down: ControlService,
+        ev: EventService,
+        control_timeout: Duration,
+        liveness_check: Duration,
+    ) -> Result<ControlClient, WireError> {
+        let up_name = control_to_learner_name(run);
+        let down_name = control_to_actors_name(run);
+        let event_name = control_name(run);
         let watch = Arc::new(PeerWatch::new(node.config().clone()));
         let counters = Arc::new(SendCounters::default());
         let publisher = up
@@ -172,8 +214,8 @@ impl ControlClient {
             .max_loaned_samples(2)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(bounded_handler(
-                params.control_timeout,
-                params.liveness_check,
+                control_timeout,
+                liveness_check,
                 watch.clone(),
                 counters.clone(),
             ))
@@ -272,14 +314,31 @@ impl ControlClient {
     }
 
     /// Join handshake: waits for the learner, sends `Join`, waits for the `Accept` or `Refuse`
-    /// addressed to (`actor_id`, this pid). `Refused` carries the learner's reason; a
-    /// `Shutdown` meanwhile is a refusal with `ShuttingDown`.
+    /// addressed to (`actor_id`, this pid). `Refused` carries the learner's reason and
+    /// fingerprint; a `Shutdown` meanwhile is a refusal with `ShuttingDown`. Returns the
+    /// learner's run seed.
     pub fn join(
         &self,
         actor_id: u32,
         fingerprint: u64,
         timeout: Duration,
-    ) -> Result<(), WireError> {
+    ) -> Result<Accepted, WireError> {
+        self.handshake(actor_id, fingerprint, timeout)
+    }
+
+    /// Asks the learner for a free actor id (a `Join` with [`ANY_ACTOR`]); the learner reserves
+    /// the id it answers for this pid for a while. Create the actor's publisher on that id,
+    /// then [`Self::join`] with it.
+    pub fn request_id(&self, fingerprint: u64, timeout: Duration) -> Result<Accepted, WireError> {
+        self.handshake(ANY_ACTOR, fingerprint, timeout)
+    }
+
+    fn handshake(
+        &self,
+        actor_id: u32,
+        fingerprint: u64,
+        timeout: Duration,
+    ) -> Result<Accepted, WireError> {
         let start = Instant::now();
         self.wait_connected(timeout)?;
         let pid = std::process::id();
@@ -294,25 +353,36 @@ impl ControlClient {
                 after: start.elapsed(),
             });
         }
+        let mine = |a: u32| actor_id == ANY_ACTOR || a == actor_id;
         loop {
             match self.receive()? {
                 Recv::Msg(Control::Accept {
                     actor_id: a,
                     pid: p,
-                }) if a == actor_id && p == pid => {
-                    return Ok(());
+                    run_seed,
+                }) if mine(a) && p == pid => {
+                    return Ok(Accepted {
+                        actor_id: a,
+                        run_seed,
+                    });
                 }
                 Recv::Msg(Control::Refuse {
                     actor_id: a,
                     pid: p,
                     reason,
+                    learner_fingerprint,
                 }) if a == actor_id && p == pid => {
-                    return Err(WireError::Refused { actor_id, reason });
+                    return Err(WireError::Refused {
+                        actor_id,
+                        reason,
+                        learner_fingerprint,
+                    });
                 }
                 Recv::Msg(Control::Shutdown) => {
                     return Err(WireError::Refused {
                         actor_id,
-                        reason: super::types::RefuseReason::ShuttingDown,
+                        reason: RefuseReason::ShuttingDown,
+                        learner_fingerprint: 0,
                     });
                 }
                 Recv::Msg(_) | Recv::Rejected(_) => continue,
@@ -327,4 +397,12 @@ impl ControlClient {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+}
+
+/// What the learner answered to a Join.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Accepted {
+    pub actor_id: u32,
+    /// The learner's run seed.
+    pub run_seed: u64,
 }

@@ -128,7 +128,12 @@ pub enum WireError {
     #[error("timed out after {after:?} waiting for {what}")]
     Timeout { what: String, after: Duration },
     #[error("the learner refused actor {actor_id}: {reason}")]
-    Refused { actor_id: u32, reason: RefuseReason },
+    Refused {
+        actor_id: u32,
+        reason: RefuseReason,
+        /// The learner's config fingerprint (0 when the refusal did not carry it).
+        learner_fingerprint: u64,
+    },
     #[error("malformed message on {service}")]
     Header {
         service: String,

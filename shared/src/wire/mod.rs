@@ -86,10 +86,10 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{FileName, Node, NodeBuilder, NodeName, SemanticString, ipc};
 
 pub use cleanup::{
-    CleanupReport, RunNode, cleanup_dead, cleanup_dead_nodes_of_run, remove_run_files, run_files,
-    run_nodes,
+    CleanupReport, RunNode, SHM_DIR, cleanup_dead, cleanup_dead_nodes_of_run, remove_run_files,
+    run_files, run_nodes,
 };
-pub use control::{ControlClient, ControlServer};
+pub use control::{Accepted, ControlClient, ControlServer};
 pub use error::WireError;
 pub use iceoryx2::prelude::SignalHandlingMode;
 pub use qos::events;
@@ -100,8 +100,9 @@ pub use transitions::{
     TransitionPublisher, TransitionSubscriber,
 };
 pub use types::{
-    Control, ControlMsg, EpisodeStats, FORMAT_VERSION, HeaderError, LearnerStats, MAX_ACTORS,
-    RefuseReason, TransitionHeader, WeightsHeader,
+    ANY_ACTOR, Control, ControlMsg, EpisodeRecord, EpisodeStats, FORMAT_VERSION, HeaderError,
+    LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH, RefuseReason, TransitionHeader,
+    WeightsHeader,
 };
 pub use weights::{WeightsLoan, WeightsPublisher, WeightsReady, WeightsSubscriber};
 

@@ -341,6 +341,51 @@ pub fn open_control_events(
     )
 }
 
+/// Opens an existing pub-sub control service with no requirements on its settings: for a CLI
+/// (`uavnes scale`) that does not know the run's config (`max_actors` sizes these services).
+/// Fails with `DoesNotExist` (after the retries) when the run has no such service.
+pub fn open_existing_control(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<ControlService, WireError> {
+    let sn = service_name(name)?;
+    retry(
+        || {
+            node.service_builder(&sn)
+                .publish_subscribe::<ControlMsg>()
+                .open()
+                .map_err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError)
+        },
+        pubsub_transient,
+    )
+    .map_err(|source| WireError::OpenPubSub {
+        service: name.to_string(),
+        source,
+    })
+}
+
+/// Same for the `control` event service.
+pub fn open_existing_control_events(
+    node: &Node<ipc::Service>,
+    run: &RunId,
+) -> Result<EventService, WireError> {
+    let name = control_name(run);
+    let sn = service_name(&name)?;
+    retry(
+        || {
+            node.service_builder(&sn)
+                .event()
+                .open()
+                .map_err(EventOpenOrCreateError::EventOpenError)
+        },
+        event_transient,
+    )
+    .map_err(|source| WireError::OpenEvent {
+        service: name,
+        source,
+    })
+}
+
 /// `uavnes/<run>/stats`: the learner's [`LearnerStats`], history 1, newest only.
 pub fn open_stats(
     node: &Node<ipc::Service>,

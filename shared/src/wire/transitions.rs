@@ -23,7 +23,7 @@ use super::qos::{
     transitions_name,
 };
 use super::time::monotonic_ns;
-use super::types::{EpisodeStats, FORMAT_VERSION, HeaderError, TransitionHeader};
+use super::types::{EpisodeRecord, EpisodeStats, FORMAT_VERSION, HeaderError, TransitionHeader};
 use super::{PeerEvents, Recv, RunId, WireParams, drain_listener};
 
 /// Counters of one [`TransitionPublisher`].
@@ -50,9 +50,11 @@ pub struct PublisherCounters {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SendOutcome {
     pub seq: u64,
-    /// False when the batch reached no subscriber: its rows and episode statistics are lost
-    /// (carry the statistics into the next batch if they matter).
+    /// False when the batch reached no subscriber: its rows and episode records are lost
+    /// (carry the records into the next batch if they matter).
     pub delivered: bool,
+    /// Episode records the header took (the first `episodes_sent` of those given).
+    pub episodes_sent: usize,
     /// Time spent in `send`.
     pub waited: Duration,
 }
@@ -65,7 +67,7 @@ pub struct SendOutcome {
 /// let mut loan = tx.loan(rows)?;               // shared memory, uninitialised
 /// for r in 0..rows { write into loan.row_mut(r) }   // zero copy
 /// let batch = unsafe { loan.assume_init() };   // or loan.write_from_fn / zeroed / write_from_slice
-/// batch.send(policy_version, &episode_stats)?; // fills seq + send time, notifies the learner
+/// batch.send(policy_version, &episodes)?;     // fills seq + send time, notifies the learner
 /// ```
 pub struct TransitionPublisher {
     name: String,
@@ -241,7 +243,7 @@ impl TransitionPublisher {
         &self,
         data: &[f32],
         policy_version: u64,
-        stats: &EpisodeStats,
+        episodes: &[EpisodeRecord],
     ) -> Result<SendOutcome, WireError> {
         if !data.len().is_multiple_of(self.row_len) {
             return Err(WireError::InvalidParams(format!(
@@ -252,7 +254,7 @@ impl TransitionPublisher {
         }
         self.loan(data.len() / self.row_len)?
             .write_from_slice(data)?
-            .send(policy_version, stats)
+            .send(policy_version, episodes)
     }
 
     pub fn counters(&self) -> PublisherCounters {
@@ -274,7 +276,7 @@ impl TransitionPublisher {
         mut sample: SampleMut<ipc::Service, [f32], TransitionHeader>,
         rows: usize,
         policy_version: u64,
-        stats: &EpisodeStats,
+        episodes: &[EpisodeRecord],
     ) -> Result<SendOutcome, WireError> {
         // Watch whoever subscribes now (a restarted learner replaces a dead one).
         self.refresh_peers();
@@ -293,7 +295,7 @@ impl TransitionPublisher {
             discarded_before: self.undelivered_batches.get().min(u64::from(u32::MAX)) as u32,
             ..TransitionHeader::default()
         };
-        h.set_episode_stats(stats);
+        let episodes_sent = h.set_episodes(episodes);
         let t0 = Instant::now();
         let receivers = sample.send().map_err(|source| WireError::Send {
             service: self.name.clone(),
@@ -321,6 +323,7 @@ impl TransitionPublisher {
             seq,
             delivered,
             waited,
+            episodes_sent,
         })
     }
 }
@@ -418,13 +421,18 @@ impl TransitionBatch<'_> {
         &mut self.sample.payload_mut()[i * n..(i + 1) * n]
     }
 
-    /// Fills the header (sequence number, send time, fingerprint, statistics), sends, and
-    /// notifies the learner. Waits while the learner's buffer is full: up to `send_timeout`
-    /// while the learner's node is alive, then the batch is discarded (counted, see
-    /// [`SendOutcome::delivered`]).
-    pub fn send(self, policy_version: u64, stats: &EpisodeStats) -> Result<SendOutcome, WireError> {
+    /// Fills the header (sequence number, send time, fingerprint, the first
+    /// [`MAX_EPISODES_PER_BATCH`](super::MAX_EPISODES_PER_BATCH) of `episodes`), sends, and notifies the learner. Waits while
+    /// the learner's buffer is full: up to `send_timeout` while the learner's node is alive,
+    /// then the batch is discarded (counted, see [`SendOutcome::delivered`]). Records beyond
+    /// the first [`MAX_EPISODES_PER_BATCH`](super::MAX_EPISODES_PER_BATCH) are not sent ([`SendOutcome::episodes_sent`]).
+    pub fn send(
+        self,
+        policy_version: u64,
+        episodes: &[EpisodeRecord],
+    ) -> Result<SendOutcome, WireError> {
         self.publisher
-            .send_sample(self.sample, self.rows, policy_version, stats)
+            .send_sample(self.sample, self.rows, policy_version, episodes)
     }
 }
 

@@ -8,10 +8,19 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the wire format; bump it whenever the meaning of a field changes.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Most actors a run can have; the fixed size of the per-actor arrays in [`LearnerStats`].
 pub const MAX_ACTORS: usize = 16;
+
+/// Episode records one transition batch carries at most. Episodes that finish faster than the
+/// batches leave wait in the actor and ride on the next batches (an actor finishes about
+/// `batch_rows / episode.steps` episodes per batch, 0.64 with the defaults).
+pub const MAX_EPISODES_PER_BATCH: usize = 8;
+
+/// `Join` with this actor id asks the learner to assign a free id (answered with an `Accept`
+/// that carries it; the actor then creates its publisher and joins with that id).
+pub const ANY_ACTOR: u32 = u32::MAX;
 
 /// Why a header or a message was not accepted. A rejected sample is dropped and counted; its
 /// payload is never read.
@@ -45,6 +54,8 @@ pub enum HeaderError {
     UnknownReason(u32),
     #[error("target of {got} actors exceeds the maximum of {max}")]
     TargetActors { got: u32, max: usize },
+    #[error("{got} episode records in one batch (at most {max})")]
+    EpisodeCount { got: u32, max: usize },
 }
 
 fn check_version(got: u32) -> Result<(), HeaderError> {
@@ -77,38 +88,79 @@ fn check_actor(got: u32) -> Result<(), HeaderError> {
     }
 }
 
-/// Statistics of the episodes an actor finished since its previous batch: they travel with the
-/// batch so the learner can log returns without a second channel.
+/// One finished training episode, as it travels in a [`TransitionHeader`]: the figures of the
+/// envsim episode statistics (`uavnes_envsim::evaluation::EpisodeStats`, which `shared` cannot
+/// name), so the learner logs one `metrics.csv` row per episode exactly as in process.
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("uavnes::EpisodeRecord")]
+pub struct EpisodeRecord {
+    /// Mean over steps of the mean UAV reward.
+    pub return_per_step: f64,
+    /// Mean coverage over the steps with sleeping-cell users; 0 when there were none (then
+    /// `steps_with_sleeping_users` is 0 and [`EpisodeRecord::coverage`] is `None`).
+    pub coverage: f64,
+    pub uav_energy_j: f64,
+    pub system_energy_j: f64,
+    pub all_on_energy_j: f64,
+    pub steps_with_sleeping_users: u32,
+    pub reserved: u32,
+}
+
+impl EpisodeRecord {
+    /// `None` when no step of the episode had sleeping-cell users (coverage undefined).
+    pub fn coverage(&self) -> Option<f64> {
+        (self.steps_with_sleeping_users > 0).then_some(self.coverage)
+    }
+
+    fn check(&self) -> Result<(), HeaderError> {
+        for (field, v) in [
+            ("return_per_step", self.return_per_step),
+            ("coverage", self.coverage),
+            ("uav_energy_j", self.uav_energy_j),
+            ("system_energy_j", self.system_energy_j),
+            ("all_on_energy_j", self.all_on_energy_j),
+        ] {
+            if !v.is_finite() {
+                return Err(HeaderError::NonFinite { field });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Sums over the episodes of many batches (the learner's per-actor counters).
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
 pub struct EpisodeStats {
     pub episodes_finished: u32,
+    /// Sum of [`EpisodeRecord::return_per_step`].
     pub sum_return: f64,
+    /// Sum of the defined coverages, over `episodes_with_coverage` episodes.
     pub sum_coverage: f64,
+    pub episodes_with_coverage: u32,
     pub sum_uav_energy_j: f64,
     pub sum_system_energy_j: f64,
 }
 
 impl EpisodeStats {
     /// Adds one finished episode.
-    pub fn add_episode(
-        &mut self,
-        ret: f64,
-        coverage: f64,
-        uav_energy_j: f64,
-        system_energy_j: f64,
-    ) {
+    pub fn add(&mut self, e: &EpisodeRecord) {
         self.episodes_finished += 1;
-        self.sum_return += ret;
-        self.sum_coverage += coverage;
-        self.sum_uav_energy_j += uav_energy_j;
-        self.sum_system_energy_j += system_energy_j;
+        self.sum_return += e.return_per_step;
+        if let Some(c) = e.coverage() {
+            self.sum_coverage += c;
+            self.episodes_with_coverage += 1;
+        }
+        self.sum_uav_energy_j += e.uav_energy_j;
+        self.sum_system_energy_j += e.system_energy_j;
     }
 
-    /// Adds another set of sums (e.g. on the learner side, over batches).
+    /// Adds another set of sums.
     pub fn merge(&mut self, other: &EpisodeStats) {
         self.episodes_finished += other.episodes_finished;
         self.sum_return += other.sum_return;
         self.sum_coverage += other.sum_coverage;
+        self.episodes_with_coverage += other.episodes_with_coverage;
         self.sum_uav_energy_j += other.sum_uav_energy_j;
         self.sum_system_energy_j += other.sum_system_energy_j;
     }
@@ -132,20 +184,20 @@ pub struct TransitionHeader {
     /// CLOCK_MONOTONIC (ns) taken right before `send`; the learner subtracts it from its own
     /// clock when it copies the batch (batch age, including time spent waiting in `send`).
     pub send_time_ns: u64,
+    /// Valid entries of `episodes` (at most [`MAX_EPISODES_PER_BATCH`]).
     pub episodes_finished: u32,
     /// Batches this publisher could not deliver before this one (saturating): lets the learner
     /// tell an actor-side discard from a loss in transport.
     pub discarded_before: u32,
-    pub sum_return: f64,
-    pub sum_coverage: f64,
-    pub sum_uav_energy_j: f64,
-    pub sum_system_energy_j: f64,
+    /// Episodes that finished since the previous delivered batch (the first `episodes_finished`).
+    pub episodes: [EpisodeRecord; MAX_EPISODES_PER_BATCH],
 }
 
 impl TransitionHeader {
     /// Checks everything the learner relies on before it reads the payload: format version,
     /// fingerprint, actor id range, row length, and `rows * row_len == payload_len` (so a
-    /// malformed header can never lead to a read past the payload), and finite statistics.
+    /// malformed header can never lead to a read past the payload), the episode count and
+    /// finite episode figures.
     pub fn validate(
         &self,
         expected_fingerprint: u64,
@@ -169,35 +221,39 @@ impl TransitionHeader {
                 payload_len,
             });
         }
-        for (field, v) in [
-            ("sum_return", self.sum_return),
-            ("sum_coverage", self.sum_coverage),
-            ("sum_uav_energy_j", self.sum_uav_energy_j),
-            ("sum_system_energy_j", self.sum_system_energy_j),
-        ] {
-            if !v.is_finite() {
-                return Err(HeaderError::NonFinite { field });
-            }
+        if self.episodes_finished as usize > MAX_EPISODES_PER_BATCH {
+            return Err(HeaderError::EpisodeCount {
+                got: self.episodes_finished,
+                max: MAX_EPISODES_PER_BATCH,
+            });
         }
-        Ok(())
+        self.episode_records()
+            .iter()
+            .try_for_each(EpisodeRecord::check)
     }
 
+    /// The episodes that finished with this batch (call after [`Self::validate`]; an
+    /// out-of-range count is clamped).
+    pub fn episode_records(&self) -> &[EpisodeRecord] {
+        let n = (self.episodes_finished as usize).min(MAX_EPISODES_PER_BATCH);
+        &self.episodes[..n]
+    }
+
+    /// Sums of [`Self::episode_records`].
     pub fn episode_stats(&self) -> EpisodeStats {
-        EpisodeStats {
-            episodes_finished: self.episodes_finished,
-            sum_return: self.sum_return,
-            sum_coverage: self.sum_coverage,
-            sum_uav_energy_j: self.sum_uav_energy_j,
-            sum_system_energy_j: self.sum_system_energy_j,
+        let mut s = EpisodeStats::default();
+        for e in self.episode_records() {
+            s.add(e);
         }
+        s
     }
 
-    pub(crate) fn set_episode_stats(&mut self, s: &EpisodeStats) {
-        self.episodes_finished = s.episodes_finished;
-        self.sum_return = s.sum_return;
-        self.sum_coverage = s.sum_coverage;
-        self.sum_uav_energy_j = s.sum_uav_energy_j;
-        self.sum_system_energy_j = s.sum_system_energy_j;
+    /// Copies up to [`MAX_EPISODES_PER_BATCH`] records in; returns how many it took.
+    pub(crate) fn set_episodes(&mut self, episodes: &[EpisodeRecord]) -> usize {
+        let n = episodes.len().min(MAX_EPISODES_PER_BATCH);
+        self.episodes[..n].copy_from_slice(&episodes[..n]);
+        self.episodes_finished = n as u32;
+        n
     }
 }
 
@@ -213,6 +269,11 @@ pub struct WeightsHeader {
     /// 1, 2, 3, ...: the policy version actors report back in their batches.
     pub version: u64,
     pub n_params: u64,
+    /// 1: actors add exploration noise; 0: they act deterministically (the learner turns it
+    /// off after `noise.off_after_episode` episodes). Travels with the weights so an actor never
+    /// acts with one policy version and another version's exploration setting.
+    pub explore: u32,
+    pub reserved: u32,
 }
 
 impl WeightsHeader {
@@ -253,6 +314,7 @@ pub enum RefuseReason {
     IdOutOfRange = 3,
     FormatVersion = 4,
     ShuttingDown = 5,
+    NoFreeId = 6,
 }
 
 impl RefuseReason {
@@ -263,6 +325,7 @@ impl RefuseReason {
             3 => RefuseReason::IdOutOfRange,
             4 => RefuseReason::FormatVersion,
             5 => RefuseReason::ShuttingDown,
+            6 => RefuseReason::NoFreeId,
             v => return Err(HeaderError::UnknownReason(v)),
         })
     }
@@ -276,6 +339,7 @@ impl core::fmt::Display for RefuseReason {
             RefuseReason::IdOutOfRange => "actor id out of range",
             RefuseReason::FormatVersion => "wire format version differs",
             RefuseReason::ShuttingDown => "learner is shutting down",
+            RefuseReason::NoFreeId => "no free actor id (ipc.max_actors actors are running)",
         })
     }
 }
@@ -289,6 +353,7 @@ pub mod kind {
     pub const SHUTDOWN: u32 = 5;
     pub const ACCEPT: u32 = 6;
     pub const REFUSE: u32 = 7;
+    pub const STOP: u32 = 8;
 }
 
 /// One control message as it travels: a kind code plus fixed fields whose meaning depends on
@@ -301,47 +366,67 @@ pub struct ControlMsg {
     pub kind: u32,
     pub actor_id: u32,
     pub pid: u32,
-    /// Join: the actor's config fingerprint.
+    /// Join: the actor's config fingerprint; Refuse: the learner's.
     pub fingerprint: u64,
-    /// Heartbeat: policy version; Scale: target actors; Refuse: reason code.
+    /// Heartbeat: policy version; Leave: batches delivered; Scale: target actors; Accept: run
+    /// seed; Refuse: reason code.
     pub a: u64,
-    /// Heartbeat: environment steps so far.
+    /// Heartbeat: environment steps so far; Leave: rows delivered.
     pub b: u64,
+    /// Heartbeat: batches delivered so far; Leave: rows the actor could not deliver.
+    pub c: u64,
     /// CLOCK_MONOTONIC (ns) at encoding.
     pub time_ns: u64,
 }
 
 /// The decoded control messages. Actor -> learner: `Join`, `Leave`, `Heartbeat`; `uavnes
-/// scale` -> learner: `Scale`; learner -> actors: `Accept`, `Refuse`, `Shutdown`.
+/// scale` -> learner: `Scale`; learner -> actors: `Accept`, `Refuse`, `Shutdown` (all) and
+/// `Stop` (one actor).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Control {
+    /// `actor_id` [`ANY_ACTOR`]: assign me a free id.
     Join {
         actor_id: u32,
         fingerprint: u64,
         pid: u32,
     },
+    /// A clean exit, with the actor's own count of what it delivered, so the learner can
+    /// account for every row (delivered = received + still buffered at the end).
     Leave {
         actor_id: u32,
         pid: u32,
+        batches_delivered: u64,
+        rows_delivered: u64,
+        rows_undelivered: u64,
     },
     Heartbeat {
         actor_id: u32,
         pid: u32,
         policy_version: u64,
         env_steps: u64,
+        batches_delivered: u64,
     },
     Scale {
         target_actors: u32,
     },
     Shutdown,
+    /// Ask one actor to leave (scaling down).
+    Stop {
+        actor_id: u32,
+    },
+    /// The join is accepted (or, for an [`ANY_ACTOR`] join, `actor_id` is reserved for `pid`).
+    /// `run_seed`: the learner's run seed, from which the actor's random streams derive.
     Accept {
         actor_id: u32,
         pid: u32,
+        run_seed: u64,
     },
     Refuse {
         actor_id: u32,
         pid: u32,
         reason: RefuseReason,
+        /// The learner's config fingerprint (so the actor can name both in its error).
+        learner_fingerprint: u64,
     },
 }
 
@@ -363,42 +448,64 @@ impl From<Control> for ControlMsg {
                 m.fingerprint = fingerprint;
                 m.pid = pid;
             }
-            Control::Leave { actor_id, pid } => {
+            Control::Leave {
+                actor_id,
+                pid,
+                batches_delivered,
+                rows_delivered,
+                rows_undelivered,
+            } => {
                 m.kind = kind::LEAVE;
                 m.actor_id = actor_id;
                 m.pid = pid;
+                m.a = batches_delivered;
+                m.b = rows_delivered;
+                m.c = rows_undelivered;
             }
             Control::Heartbeat {
                 actor_id,
                 pid,
                 policy_version,
                 env_steps,
+                batches_delivered,
             } => {
                 m.kind = kind::HEARTBEAT;
                 m.actor_id = actor_id;
                 m.pid = pid;
                 m.a = policy_version;
                 m.b = env_steps;
+                m.c = batches_delivered;
             }
             Control::Scale { target_actors } => {
                 m.kind = kind::SCALE;
                 m.a = u64::from(target_actors);
             }
             Control::Shutdown => m.kind = kind::SHUTDOWN,
-            Control::Accept { actor_id, pid } => {
+            Control::Stop { actor_id } => {
+                m.kind = kind::STOP;
+                m.actor_id = actor_id;
+            }
+            Control::Accept {
+                actor_id,
+                pid,
+                run_seed,
+            } => {
                 m.kind = kind::ACCEPT;
                 m.actor_id = actor_id;
                 m.pid = pid;
+                m.a = run_seed;
             }
             Control::Refuse {
                 actor_id,
                 pid,
                 reason,
+                learner_fingerprint,
             } => {
                 m.kind = kind::REFUSE;
                 m.actor_id = actor_id;
                 m.pid = pid;
                 m.a = reason as u64;
+                m.fingerprint = learner_fingerprint;
             }
         }
         m
@@ -425,12 +532,16 @@ impl ControlMsg {
             kind::LEAVE => Control::Leave {
                 actor_id: self.actor_id,
                 pid: self.pid,
+                batches_delivered: self.a,
+                rows_delivered: self.b,
+                rows_undelivered: self.c,
             },
             kind::HEARTBEAT => Control::Heartbeat {
                 actor_id: self.actor_id,
                 pid: self.pid,
                 policy_version: self.a,
                 env_steps: self.b,
+                batches_delivered: self.c,
             },
             kind::SCALE => {
                 if self.a > MAX_ACTORS as u64 {
@@ -444,9 +555,13 @@ impl ControlMsg {
                 });
             }
             kind::SHUTDOWN => return Ok(Control::Shutdown),
+            kind::STOP => Control::Stop {
+                actor_id: self.actor_id,
+            },
             kind::ACCEPT => Control::Accept {
                 actor_id: self.actor_id,
                 pid: self.pid,
+                run_seed: self.a,
             },
             kind::REFUSE => {
                 let reason = u32::try_from(self.a)
@@ -457,6 +572,7 @@ impl ControlMsg {
                     actor_id: self.actor_id,
                     pid: self.pid,
                     reason,
+                    learner_fingerprint: self.fingerprint,
                 });
             }
             k => return Err(HeaderError::UnknownKind(k)),
@@ -467,7 +583,8 @@ impl ControlMsg {
 }
 
 /// The learner's live counters, published periodically on `uavnes/<run>/stats` (history 1, so
-/// `uavnes inspect` gets the newest at once). Per-actor arrays are indexed by actor id.
+/// `uavnes inspect` gets the newest at once). Per-actor arrays are indexed by actor id; rates
+/// are left to the reader (differences of two snapshots over `time_ns`).
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("uavnes::LearnerStats")]
@@ -485,20 +602,43 @@ pub struct LearnerStats {
     pub replay_size: u64,
     /// Measured sampled rows per inserted row.
     pub samples_per_insert: f64,
+    /// Time the rate limiter held inserts back (actors blocked), ns.
     pub rate_limiter_blocked_ns: u64,
+    pub learner_pid: u32,
+    /// f32 values per row (MB/s = rows/s x row_len x 4).
+    pub row_len: u32,
+    pub episodes: u64,
+    /// Time the learner waited for rows because it could not sample yet, ns.
+    pub sample_blocked_ns: u64,
+    pub replay_capacity: u64,
+    /// Shared memory the run's services map, by the wire layer's estimate, bytes.
+    pub shm_estimate_bytes: u64,
+    /// Bit i: actor i is connected.
+    pub actor_connected_mask: u32,
+    pub target_actors: u32,
     pub actor_rows: [u64; MAX_ACTORS],
     pub actor_batches: [u64; MAX_ACTORS],
     pub actor_seq_gaps: [u64; MAX_ACTORS],
+    /// Batches the actor could not deliver (its own count, from the batch headers).
     pub actor_drops: [u64; MAX_ACTORS],
     pub actor_policy_version: [u64; MAX_ACTORS],
     /// Worst batch age (ns, send -> copy) seen per actor since the previous publication.
     pub actor_worst_latency_ns: [u64; MAX_ACTORS],
+    /// Batches the actor reports delivered (heartbeat): minus `actor_batches`, the batches
+    /// in flight.
+    pub actor_batches_sent: [u64; MAX_ACTORS],
+    pub actor_env_steps: [u64; MAX_ACTORS],
+    pub actor_pid: [u32; MAX_ACTORS],
 }
 
 impl LearnerStats {
     pub fn validate(&self, expected_fingerprint: u64) -> Result<(), HeaderError> {
         check_version(self.format_version)?;
         check_fingerprint(self.fingerprint, expected_fingerprint)
+    }
+
+    pub fn is_connected(&self, actor: usize) -> bool {
+        actor < MAX_ACTORS && self.actor_connected_mask & (1 << actor) != 0
     }
 }
 
@@ -519,12 +659,16 @@ mod tests {
 
     #[test]
     fn no_implicit_padding() {
-        assert_eq!(core::mem::size_of::<TransitionHeader>(), 88);
-        assert_eq!(core::mem::size_of::<WeightsHeader>(), 32);
-        assert_eq!(core::mem::size_of::<ControlMsg>(), 48);
+        assert_eq!(core::mem::size_of::<EpisodeRecord>(), 48);
+        assert_eq!(
+            core::mem::size_of::<TransitionHeader>(),
+            56 + 48 * MAX_EPISODES_PER_BATCH
+        );
+        assert_eq!(core::mem::size_of::<WeightsHeader>(), 40);
+        assert_eq!(core::mem::size_of::<ControlMsg>(), 56);
         assert_eq!(
             core::mem::size_of::<LearnerStats>(),
-            88 + 6 * 8 * MAX_ACTORS
+            136 + 8 * 8 * MAX_ACTORS + 4 * MAX_ACTORS
         );
     }
 
@@ -560,10 +704,19 @@ mod tests {
         h.row_len = u32::MAX;
         assert!(h.validate(0xabc, u32::MAX as usize, 0).is_err());
         let mut h = header();
-        h.sum_return = f64::NAN;
+        h.episodes_finished = 1;
+        h.episodes[0].return_per_step = f64::NAN;
         assert!(matches!(
             h.validate(0xabc, 10, 40),
             Err(HeaderError::NonFinite { .. })
+        ));
+        // Only the first `episodes_finished` records count.
+        h.episodes_finished = 0;
+        assert_eq!(h.validate(0xabc, 10, 40), Ok(()));
+        h.episodes_finished = MAX_EPISODES_PER_BATCH as u32 + 1;
+        assert!(matches!(
+            h.validate(0xabc, 10, 40),
+            Err(HeaderError::EpisodeCount { .. })
         ));
     }
 
@@ -575,26 +728,38 @@ mod tests {
                 fingerprint: 7,
                 pid: 99,
             },
+            Control::Join {
+                actor_id: ANY_ACTOR,
+                fingerprint: 7,
+                pid: 99,
+            },
             Control::Leave {
                 actor_id: 2,
                 pid: 99,
+                batches_delivered: 3,
+                rows_delivered: 192,
+                rows_undelivered: 64,
             },
             Control::Heartbeat {
                 actor_id: 15,
                 pid: 1,
                 policy_version: 4,
                 env_steps: 1000,
+                batches_delivered: 31,
             },
             Control::Scale { target_actors: 16 },
             Control::Shutdown,
+            Control::Stop { actor_id: 3 },
             Control::Accept {
                 actor_id: 0,
                 pid: 5,
+                run_seed: 42,
             },
             Control::Refuse {
                 actor_id: 40,
                 pid: 5,
                 reason: RefuseReason::IdOutOfRange,
+                learner_fingerprint: 0xfeed,
             },
         ];
         for c in all {
@@ -603,10 +768,7 @@ mod tests {
         let mut m = ControlMsg::from(Control::Shutdown);
         m.kind = 99;
         assert_eq!(m.decode(), Err(HeaderError::UnknownKind(99)));
-        let mut m = ControlMsg::from(Control::Leave {
-            actor_id: 1,
-            pid: 1,
-        });
+        let mut m = ControlMsg::from(Control::Stop { actor_id: 1 });
         m.actor_id = 16;
         assert!(matches!(m.decode(), Err(HeaderError::ActorId { .. })));
         let m = ControlMsg::from(Control::Scale { target_actors: 17 });

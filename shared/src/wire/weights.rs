@@ -97,10 +97,12 @@ impl WeightsPublisher {
         })
     }
 
-    /// Copies `params` in and publishes them as `version`; returns the number of subscribers
-    /// reached.
-    pub fn publish(&self, version: u64, params: &[f32]) -> Result<usize, WireError> {
-        self.loan()?.write_from_slice(params)?.send(version)
+    /// Copies `params` in and publishes them as `version` (with the exploration setting);
+    /// returns the number of subscribers reached.
+    pub fn publish(&self, version: u64, params: &[f32], explore: bool) -> Result<usize, WireError> {
+        self.loan()?
+            .write_from_slice(params)?
+            .send(version, explore)
     }
 
     /// Delivers the history (the newest weights) to subscribers that joined since the last
@@ -171,7 +173,7 @@ impl<'p> WeightsLoan<'p> {
 
 impl WeightsReady<'_> {
     /// Publishes as `version` and notifies the actors; returns the subscribers reached.
-    pub fn send(mut self, version: u64) -> Result<usize, WireError> {
+    pub fn send(mut self, version: u64, explore: bool) -> Result<usize, WireError> {
         let p = self.publisher;
         *self.sample.user_header_mut() = WeightsHeader {
             format_version: FORMAT_VERSION,
@@ -179,6 +181,8 @@ impl WeightsReady<'_> {
             fingerprint: p.fingerprint,
             version,
             n_params: p.n_params as u64,
+            explore: u32::from(explore),
+            reserved: 0,
         };
         let n = self.sample.send().map_err(|source| WireError::Send {
             service: p.name.clone(),
