@@ -4,10 +4,13 @@
 // Numeric code indexes several parallel arrays by one index; iterator zips would obscure it.
 #![allow(clippy::needless_range_loop)]
 
+pub mod actor_process;
 pub mod cli;
 pub mod evaluation_report;
 pub mod maddpg;
 pub mod optim;
 pub mod rate_limiter;
 pub mod replay;
+pub mod signals;
+pub mod supervisor;
 pub mod train;

@@ -1,12 +1,17 @@
 //! The command line: one subcommand per job, each in its own module.
 
+mod actor_cmd;
+mod bench_cmd;
 mod config_cmd;
 mod eval_cmd;
+mod inspect_cmd;
+mod scale_cmd;
 mod train_cmd;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
+use std::process::ExitCode;
 use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
 
@@ -32,6 +37,25 @@ pub enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Train MADDPG, then evaluate it against the baselines.
     Train(train_cmd::TrainArgs),
+    /// One actor process of a running training (normally spawned by `train`; start one by
+    /// hand to add an actor to a running training).
+    #[command(hide = true)]
+    Actor(actor_cmd::ActorArgs),
+    /// Ask a running training to spawn or stop actors until it has K.
+    Scale(scale_cmd::ScaleArgs),
+    /// Live view of a running training: actors, throughput, lag, rate limiter, shared memory.
+    Inspect(inspect_cmd::InspectArgs),
+    /// Measure the transports.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Transitions over iceoryx2 vs a Unix socket vs a crossbeam channel vs memcpy.
+    Ipc(bench_cmd::BenchIpcArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -74,5 +98,42 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => config_cmd::show(&config),
         Command::Eval(args) => eval_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
+        Command::Actor(args) => actor_cmd::run(&args),
+        Command::Scale(args) => scale_cmd::run(&args),
+        Command::Inspect(args) => inspect_cmd::run(&args),
+        Command::Bench {
+            what: BenchCommand::Ipc(args),
+        } => bench_cmd::run(&args),
     }
+}
+
+/// The `uavnes` binary: parse, run, and report an error as one line with a non-zero exit.
+/// (The end-to-end tests build their own copy of the binary around this function.)
+pub fn main_entry() -> ExitCode {
+    // iceoryx2 reports recoverable conditions (stale nodes it cleans up, a port that went
+    // away) as warnings on stderr; we handle them. IOX2_LOG_LEVEL overrides.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("uavnes: error: {}", one_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error chain as one line, without repeating a cause its context already quotes.
+pub fn one_line(e: &anyhow::Error) -> String {
+    let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+    let mut out: Vec<String> = Vec::new();
+    for c in chain {
+        if !out.iter().any(|o| o.contains(&c)) {
+            out.push(c);
+        }
+    }
+    out.join(": ")
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }

@@ -1,18 +1,23 @@
 use super::ConfigArgs;
 use crate::evaluation_report::{print_table, write_atomic, write_outputs};
+use crate::signals;
+use crate::supervisor::{self, Spawner};
 use crate::train::checkpoint;
 use crate::train::in_process::InProcess;
+use crate::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView};
+use crate::train::transport::TransportError;
 use crate::train::{Learner, metrics::Totals};
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use uavnes_actor::{ActorNets, Decentralised};
 use uavnes_envsim::baselines;
 use uavnes_envsim::evaluation::{PolicyEvaluation, evaluate};
 use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::wire::{RunId, WireParams};
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -25,12 +30,16 @@ pub struct TrainArgs {
     /// Run directory (default runs/<timestamp>).
     #[arg(long, value_name = "RUN_DIR")]
     pub out: Option<PathBuf>,
-    /// Actors: threads with --in-process.
+    /// Actors: processes over iceoryx2 shared memory (threads with --in-process).
     #[arg(long, default_value_t = 2)]
     pub actors: u32,
     /// Actors as threads over channels instead of processes over shared memory.
     #[arg(long)]
     pub in_process: bool,
+    /// Run id (names the iceoryx2 services; what `actor`, `scale` and `inspect` take).
+    /// Default: a fresh one, printed at start.
+    #[arg(long, conflicts_with = "in_process")]
+    pub run: Option<String>,
     /// Continue the run in RUN_DIR from its last checkpoint.
     #[arg(long, value_name = "RUN_DIR", conflicts_with = "out")]
     pub resume: Option<PathBuf>,
@@ -42,11 +51,12 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.in_process,
-        "multi-process training over iceoryx2 is not available in this build yet: use --in-process"
-    );
     anyhow::ensure!(args.actors >= 1, "--actors must be at least 1");
+    // Validate the run id before anything is written.
+    let run_id = match &args.run {
+        Some(r) => Some(RunId::new(r)?),
+        None => None,
+    };
     let (config, run_dir, seed, resume) = match &args.resume {
         Some(dir) => {
             let state = checkpoint::read_state(dir)?;
@@ -87,6 +97,44 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             learner.counters.updates
         );
     }
+    if args.in_process {
+        train_in_process(args, &config, &mut learner, target, seed, &run_dir)?;
+    } else {
+        let run = run_id.unwrap_or_else(supervisor::new_run_id);
+        train_ipc(args, &config, &mut learner, target, seed, &run_dir, run)?;
+    }
+    println!(
+        "trained {} episodes, {} updates in {:.1} s; checkpoint in {}",
+        learner.counters.episodes,
+        learner.counters.updates,
+        learner.counters.wall_s,
+        run_dir.join("checkpoint").display()
+    );
+    let episodes = args.eval_episodes.unwrap_or(config.train.eval_episodes);
+    if episodes > 0 {
+        evaluate_run(&config, &learner, episodes, seed, &run_dir)?;
+    }
+    Ok(())
+}
+
+fn bar_for(learner: &Learner, target: u64) -> ProgressBar {
+    let bar = ProgressBar::new(target);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}")
+            .expect("template"),
+    );
+    bar.set_position(learner.counters.episodes);
+    bar
+}
+
+fn train_in_process(
+    args: &TrainArgs,
+    config: &Config,
+    learner: &mut Learner,
+    target: u64,
+    seed: u64,
+    run_dir: &Path,
+) -> anyhow::Result<()> {
     println!(
         "run {} (seed {seed}, {} actor threads, {target} episodes, config {:016x})",
         run_dir.display(),
@@ -94,18 +142,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         config.fingerprint()
     );
     let mut transport = InProcess::start(
-        &config,
+        config,
         &learner.layout,
         &learner.actor_shape(),
         args.actors as usize,
         seed,
     );
-    let bar = ProgressBar::new(target);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}")
-            .expect("template"),
-    );
-    bar.set_position(learner.counters.episodes);
+    let bar = bar_for(learner, target);
     let t0 = Instant::now();
     let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
     let mut last_draw = Instant::now();
@@ -126,18 +169,162 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     });
     transport.stop();
     bar.finish_and_clear();
-    result?;
-    println!(
-        "trained {} episodes, {} updates in {:.1} s; checkpoint in {}",
-        learner.counters.episodes,
-        learner.counters.updates,
-        learner.counters.wall_s,
-        run_dir.join("checkpoint").display()
-    );
-    let episodes = args.eval_episodes.unwrap_or(config.train.eval_episodes);
-    if episodes > 0 {
-        evaluate_run(&config, &learner, episodes, seed, &run_dir)?;
+    result
+}
+
+fn learner_view(l: &Learner) -> LearnerView {
+    LearnerView {
+        episodes: l.counters.episodes,
+        updates: l.counters.updates,
+        weights_version: l.counters.weights_version,
+        rows_received: l.counters.rows_received,
+        rows_dropped: l.counters.rows_dropped,
+        replay_size: l.replay.len() as u64,
+        replay_capacity: l.replay.capacity() as u64,
+        samples_per_insert: l.limiter.samples_per_insert_observed(),
+        insert_blocked: l.limiter.insert_blocked(),
+        sample_blocked: l.limiter.sample_blocked(),
     }
+}
+
+/// The learner process over iceoryx2: spawns `--actors` copies of this executable as actor
+/// processes, trains, then stops them and removes the run's shared memory.
+#[allow(clippy::too_many_arguments)]
+fn train_ipc(
+    args: &TrainArgs,
+    config: &Config,
+    learner: &mut Learner,
+    target: u64,
+    seed: u64,
+    run_dir: &Path,
+    run: RunId,
+) -> anyhow::Result<()> {
+    let params = WireParams::from_config(config);
+    let n_params = learner.actor_shape().n_params() * learner.layout.dims.n_uavs;
+    supervisor::check_shm_space(&params, n_params, args.actors as usize)?;
+    let exe = std::env::current_exe().context("locating this executable to spawn actors")?;
+    let config_path = std::path::absolute(run_dir.join("config.toml"))
+        .context("absolute path of the run's config.toml")?;
+    signals::install();
+    println!(
+        "run id {run}: {} actor processes, {target} episodes, seed {seed}, config {:016x}, dir {}",
+        args.actors,
+        config.fingerprint(),
+        run_dir.display()
+    );
+    println!(
+        "  add an actor: uavnes actor --run {run} --config {}   watch: uavnes inspect --run {run}   scale: uavnes scale --run {run} --actors K",
+        config_path.display()
+    );
+    let mut transport = IpcTransport::start(IpcOptions {
+        run: run.clone(),
+        config: config.clone(),
+        run_seed: seed,
+        n_params,
+        spawner: Some(Spawner {
+            exe,
+            run: run.clone(),
+            config_path,
+            seed,
+            log_dir: run_dir.to_path_buf(),
+        }),
+        actors: args.actors,
+    })
+    .with_context(|| format!("starting run {run}"))?;
+    let view = transport.view();
+    let bar = bar_for(learner, target);
+    let t0 = Instant::now();
+    let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
+    let mut last_draw = Instant::now() - Duration::from_secs(1);
+    let result = learner.run(&mut transport, target, |l: &Learner, t: &Totals| {
+        let mut v = view.borrow_mut();
+        v.learner = learner_view(l);
+        for m in v.transport.messages.drain(..) {
+            bar.println(m);
+        }
+        if last_draw.elapsed().as_millis() >= 250 {
+            last_draw = Instant::now();
+            let dt = t0.elapsed().as_secs_f64().max(1e-9);
+            let lag = match v.transport.lag {
+                Some((lo, mean, hi)) => format!("lag {lo}/{mean:.1}/{hi}"),
+                None => "lag -".into(),
+            };
+            bar.set_position(l.counters.episodes);
+            bar.set_message(format!(
+                "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag} | dropped {}",
+                100.0 * t.coverage_ema,
+                t.reward_ema,
+                (l.counters.updates - u0) as f64 / dt,
+                (l.counters.rows_received - r0) as f64 / dt,
+                v.transport.actors_connected,
+                l.counters.rows_dropped
+            ));
+        }
+    });
+    bar.finish_and_clear();
+    let interrupted = match &result {
+        Err(e) => matches!(
+            e.downcast_ref::<TransportError>(),
+            Some(TransportError::Interrupted(_))
+        ),
+        Ok(()) => false,
+    };
+    if interrupted {
+        learner.counters.wall_s += 0.0;
+        learner.checkpoint()?;
+    }
+    let summary = transport.finish(Duration::from_secs(5));
+    for m in view.borrow_mut().transport.messages.drain(..) {
+        println!("{m}");
+    }
+    drop(transport);
+    write_summary(run_dir, &summary, learner)?;
+    match result {
+        Err(e) if interrupted => Err(e.context(format!(
+            "training stopped at episode {}; checkpoint in {} (continue with --resume {})",
+            learner.counters.episodes,
+            run_dir.join("checkpoint").display(),
+            run_dir.display()
+        ))),
+        r => r,
+    }
+}
+
+/// `RUN_DIR/ipc_summary.json`: every actor's rows, sent (its own count) and received.
+fn write_summary(run_dir: &Path, s: &IpcSummary, learner: &Learner) -> anyhow::Result<()> {
+    let json = serde_json::json!({
+        "ipc": s,
+        "learner": {
+            "rows_received": learner.counters.rows_received,
+            "rows_dropped": learner.counters.rows_dropped,
+            "updates": learner.counters.updates,
+            "episodes": learner.counters.episodes,
+            "weights_version": learner.counters.weights_version,
+        },
+    });
+    let path = run_dir.join("ipc_summary.json");
+    write_atomic(&path, serde_json::to_string_pretty(&json)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "run {}: {} actor session(s); rows sent {} (actors' count), received {} + {} after the end, dropped {}, sequence gaps {}; {}; shared memory {}",
+        s.run,
+        s.actors.len(),
+        s.rows_sent_reported,
+        s.rows_received,
+        s.rows_after_end,
+        learner.counters.rows_dropped,
+        s.seq_gaps,
+        if s.all_rows_accounted {
+            "every row accounted for"
+        } else {
+            "not every actor reported (see ipc_summary.json)"
+        },
+        if s.files_left.is_empty() {
+            "cleaned up".to_string()
+        } else {
+            format!("{} file(s) left", s.files_left.len())
+        }
+    );
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 
 pub mod checkpoint;
 pub mod in_process;
+pub mod ipc;
 pub mod metrics;
 pub mod transport;
 
@@ -109,6 +110,7 @@ impl Learner {
         let mut last_checkpoint = self.counters.episodes;
         self.publish(transport)?;
         while self.counters.episodes < target_episodes {
+            transport.maintain()?;
             let can_sample = self.limiter.can_sample(b);
             let batch_rows = self.config.ipc.batch_rows as usize;
             // Block: take only the batches the limiter lets in; the rest wait in the transport,
@@ -165,7 +167,11 @@ impl Learner {
                 if !can_insert {
                     self.limiter.record_insert_blocked(t0.elapsed());
                 }
-                if self.counters.updates.is_multiple_of(u64::from(self.config.maddpg.updates_per_publish)) {
+                if self
+                    .counters
+                    .updates
+                    .is_multiple_of(u64::from(self.config.maddpg.updates_per_publish))
+                {
                     self.publish(transport)?;
                 }
             }

@@ -30,6 +30,8 @@ pub enum TransportError {
     NoActors,
     #[error("transport failed: {0}")]
     Failed(String),
+    #[error("interrupted by {0}")]
+    Interrupted(&'static str),
 }
 
 pub trait Source {
@@ -41,6 +43,13 @@ pub trait Source {
         max_batches: usize,
         f: &mut dyn FnMut(&BatchMeta, &[f32]),
     ) -> Result<usize, TransportError>;
+
+    /// Called once per learner iteration, whether or not the loop receives: a transport that
+    /// must tend its connections while the rate limiter holds receiving back (iceoryx2: attach
+    /// new publishers, answer joins, notice dead actors) does it here. An error ends the run.
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
 }
 
 pub trait Sink {
