@@ -1,1 +1,88 @@
-fn main() {}
+//! One MADDPG update (N = 3, default network sizes) at batch 256 and 1024, for both critic
+//! inputs, with the achieved GEMM GFLOP/s printed (forward and backward products counted).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::{Rng, SeedableRng};
+use std::hint::black_box;
+use uavnes_learner::maddpg::Maddpg;
+use uavnes_learner::replay::SampleBatch;
+use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::dims::ACTION_DIM;
+use uavnes_shared::{Dims, RowLayout};
+
+/// GEMM FLOPs of one forward pass, 2·B·Σ in·out.
+fn fwd(sizes: &[usize], b: usize) -> f64 {
+    sizes.windows(2).map(|w| 2.0 * (b * w[0] * w[1]) as f64).sum()
+}
+
+/// Backward: ∂W of every layer plus ∂x of every layer but the first (twice the forward, less
+/// the first layer's input gradient).
+fn bwd(sizes: &[usize], b: usize) -> f64 {
+    2.0 * fwd(sizes, b) - 2.0 * (b * sizes[0] * sizes[1]) as f64
+}
+
+fn update_flops(actor: &[usize], critic: &[usize], n: usize, b: usize) -> f64 {
+    let target_actors = n as f64 * fwd(actor, b);
+    let critic_step = 2.0 * fwd(critic, b) + bwd(critic, b);
+    // ∂Q/∂a_i: ∂x of every critic layer but the first, whose ∂x is 3 columns only.
+    let critic_input_grad = fwd(critic, b) - 2.0 * (b * critic[0] * critic[1]) as f64
+        + 2.0 * (b * ACTION_DIM * critic[1]) as f64;
+    let actor_step = fwd(actor, b) + fwd(critic, b) + critic_input_grad + bwd(actor, b);
+    target_actors + n as f64 * (critic_step + actor_step)
+}
+
+fn bench(c: &mut Criterion) {
+    for critic_input in ["global_state", "joint_observations"] {
+        for b in [256usize, 1024] {
+            let cfg = ConfigBuilder::new()
+                .set(&format!("maddpg.batch_size={b}"))
+                .set(&format!("maddpg.critic_input={critic_input}"))
+                .set("rate_limiter.min_size_to_sample=2048")
+                .build()
+                .unwrap();
+            let dims = Dims::from_config(&cfg);
+            let layout = RowLayout::new(dims);
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
+            let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
+            let mut batch = SampleBatch::default();
+            batch.rows = (0..b * layout.len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            batch.weights = vec![1.0; b];
+            batch.indices = vec![0; b];
+            batch.keys = vec![0; b];
+            batch.probabilities = vec![1.0 / b as f64; b];
+            let mut pr = Vec::new();
+            let a = m.agents[0].actor.shape().sizes.clone();
+            let q = m.agents[0].critic.shape().sizes.clone();
+            let flops = update_flops(&a, &q, dims.n_uavs, b);
+            let name = format!("maddpg_update/{critic_input}/batch_{b}");
+            let mut elapsed = std::time::Duration::ZERO;
+            let mut iters = 0u64;
+            c.bench_function(&name, |bch| {
+                bch.iter_custom(|n| {
+                    let t = std::time::Instant::now();
+                    for _ in 0..n {
+                        black_box(m.update(&batch, &mut pr).unwrap());
+                    }
+                    let e = t.elapsed();
+                    elapsed += e;
+                    iters += n;
+                    e
+                })
+            });
+            let per = elapsed.as_secs_f64() / iters as f64;
+            eprintln!(
+                "{name}: {:.2} ms/update, {:.2} GFLOP/update, {:.1} GFLOP/s",
+                per * 1e3,
+                flops / 1e9,
+                flops / per / 1e9
+            );
+        }
+    }
+}
+
+criterion_group! {
+    name = maddpg;
+    config = Criterion::default().sample_size(10);
+    targets = bench
+}
+criterion_main!(maddpg);
