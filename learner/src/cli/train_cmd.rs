@@ -240,7 +240,12 @@ fn train_ipc(
         let mut v = view.borrow_mut();
         v.learner = learner_view(l);
         for m in v.transport.messages.drain(..) {
-            bar.println(m);
+            // A hidden bar (output not a terminal) drops `println`: print plainly then.
+            if bar.is_hidden() {
+                println!("{m}");
+            } else {
+                bar.println(m);
+            }
         }
         if last_draw.elapsed().as_millis() >= 250 {
             last_draw = Instant::now();
@@ -270,7 +275,6 @@ fn train_ipc(
         Ok(()) => false,
     };
     if interrupted {
-        learner.counters.wall_s += 0.0;
         learner.checkpoint()?;
     }
     let summary = transport.finish(Duration::from_secs(5));

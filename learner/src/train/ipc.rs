@@ -922,11 +922,7 @@ impl IpcTransport {
 
     /// Up to `max_batches` batches, one per actor per pass, starting after the actor that was
     /// served first last time. `f` = None: count them as taken after the end (shutdown drain).
-    fn take_batches(
-        &mut self,
-        max_batches: usize,
-        mut f: Option<&mut BatchFn<'_>>,
-    ) -> usize {
+    fn take_batches(&mut self, max_batches: usize, mut f: Option<&mut BatchFn<'_>>) -> usize {
         let Self { wire, meta, rr, .. } = self;
         let wire = wire.as_mut().expect("wire");
         let n_slots = wire.slots.len();
