@@ -12,7 +12,10 @@ use uavnes_shared::{Dims, RowLayout};
 
 /// GEMM FLOPs of one forward pass, 2·B·Σ in·out.
 fn fwd(sizes: &[usize], b: usize) -> f64 {
-    sizes.windows(2).map(|w| 2.0 * (b * w[0] * w[1]) as f64).sum()
+    sizes
+        .windows(2)
+        .map(|w| 2.0 * (b * w[0] * w[1]) as f64)
+        .sum()
 }
 
 /// Backward: ∂W of every layer plus ∂x of every layer but the first (twice the forward, less
@@ -45,7 +48,9 @@ fn bench(c: &mut Criterion) {
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
             let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
             let mut batch = SampleBatch::default();
-            batch.rows = (0..b * layout.len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+            batch.rows = (0..b * layout.len)
+                .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+                .collect();
             batch.weights = vec![1.0; b];
             batch.indices = vec![0; b];
             batch.keys = vec![0; b];

@@ -35,7 +35,10 @@ fn maddpg_reward_rises_clearly_above_random() {
     let rand = evaluate(&c, random.as_mut(), 10, 5, |_| {}).summary();
     eprintln!(
         "MADDPG reward/step {:.4}, coverage {:.4}; random {:.4}, {:.4}",
-        learned.reward_per_step.mean, learned.coverage.mean, rand.reward_per_step.mean, rand.coverage.mean
+        learned.reward_per_step.mean,
+        learned.coverage.mean,
+        rand.reward_per_step.mean,
+        rand.coverage.mean
     );
     assert!(
         learned.reward_per_step.mean > rand.reward_per_step.mean + 0.03,
@@ -43,6 +46,11 @@ fn maddpg_reward_rises_clearly_above_random() {
         learned.reward_per_step,
         rand.reward_per_step
     );
-    assert!(learned.coverage.mean > rand.coverage.mean, "coverage {:?} vs {:?}", learned.coverage, rand.coverage);
+    assert!(
+        learned.coverage.mean > rand.coverage.mean,
+        "coverage {:?} vs {:?}",
+        learned.coverage,
+        rand.coverage
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

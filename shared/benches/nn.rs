@@ -201,6 +201,15 @@ fn bench_mlp(c: &mut Criterion) {
                 let n = net(sizes, head, Kernel::DEFAULT);
                 let mut cache = Cache::new();
                 let mut da = vec![0.0f32; batch * 3];
+                // Forward, the δ's of the layers above the first, and 3 columns of the first.
+                let w: Vec<u64> = sizes
+                    .windows(2)
+                    .map(|w| 2 * (batch * w[0] * w[1]) as u64)
+                    .collect();
+                let d_input_flops = w[1..].iter().sum::<u64>() + 2 * (batch * sizes[1] * 3) as u64;
+                g.throughput(Throughput::Elements(
+                    forward_flops(sizes, batch) + d_input_flops,
+                ));
                 g.bench_function(
                     BenchmarkId::new("critic_fwd_dQda", format!("b{batch}")),
                     |bch| {

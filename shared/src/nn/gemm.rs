@@ -31,7 +31,10 @@ pub enum Kernel {
 impl Kernel {
     /// What the MLP uses unless told otherwise. The two tie on the large products (nalgebra
     /// forwards to the same sgemm) and direct sgemm is faster on the thin head products, where
-    /// nalgebra's fallback loop is a strided scalar loop; see the bench.
+    /// nalgebra's fallback loop is a strided scalar loop: on a 2-vCPU Xeon (Sapphire Rapids,
+    /// AVX-512) the critic head's 256×256×1 forward product took 38–45 µs against 175–235 µs,
+    /// the actor forward at batch 256 185 µs against 265–370 µs, and the critic forward +
+    /// backward (kernels interleaved) 2.4 ms against 2.6 ms at batch 256.
     pub const DEFAULT: Kernel = Kernel::MatrixMultiply;
 
     /// Both, for benches and tests.
