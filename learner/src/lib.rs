@@ -5,6 +5,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod actor_process;
+pub mod bench_ipc;
 pub mod cli;
 pub mod evaluation_report;
 pub mod maddpg;

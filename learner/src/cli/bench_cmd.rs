@@ -1,10 +1,187 @@
-//! `uavnes bench ipc`.
+//! `uavnes bench ipc --actors 1,2,4 --seconds S`: the transitions path over iceoryx2 vs a
+//! Unix-domain socket with serialisation vs a crossbeam channel vs memcpy, in one run.
 
+use super::ConfigArgs;
+use crate::bench_ipc::{self, BenchResult, BenchSpec};
+use crate::maddpg::actor_shape;
+use crate::supervisor;
+use anyhow::Context;
 use clap::Args;
+use std::path::PathBuf;
+use uavnes_shared::wire::{MAX_ACTORS, WireParams};
+use uavnes_shared::{Dims, RowLayout};
 
 #[derive(Debug, Args)]
-pub struct BenchIpcArgs {}
+pub struct BenchIpcArgs {
+    /// Actor counts to measure.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    pub actors: Vec<usize>,
+    /// Seconds per transport and configuration (split into --rounds interleaved rounds).
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// Rounds per configuration; each transport's median round is reported.
+    #[arg(long, default_value_t = 3)]
+    pub rounds: usize,
+    /// Rows per batch to measure.
+    #[arg(long, value_delimiter = ',', default_value = "16,64,256")]
+    pub batch_rows: Vec<usize>,
+    /// Rows of the learner's ring (default: the config's replay.capacity).
+    #[arg(long)]
+    pub ring_rows: Option<usize>,
+    /// Also write the results as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// The scenario whose row length is measured (default: the embedded one).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
 
-pub fn run(_args: &BenchIpcArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not yet")
+pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
+    let c = args.config.load()?;
+    anyhow::ensure!(
+        !args.actors.is_empty() && args.actors.iter().all(|&a| (1..=MAX_ACTORS).contains(&a)),
+        "--actors: each count must be in 1..={MAX_ACTORS}"
+    );
+    anyhow::ensure!(
+        !args.batch_rows.is_empty() && args.batch_rows.iter().all(|&r| (2..=4096).contains(&r)),
+        "--batch-rows: each size must be in 2..=4096"
+    );
+    anyhow::ensure!(
+        args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0,
+        "--seconds must be in (0, 600]"
+    );
+    let layout = RowLayout::new(Dims::from_config(&c));
+    let n_params = actor_shape(&c, layout.dims.obs).n_params() * layout.dims.n_uavs;
+    let ring_rows = args.ring_rows.unwrap_or(c.replay.capacity as usize);
+    let max_rows = *args.batch_rows.iter().max().expect("non-empty");
+    anyhow::ensure!(
+        ring_rows >= max_rows,
+        "--ring-rows must hold at least one batch"
+    );
+    let mut params = WireParams::from_config(&c);
+    params.max_batch_rows = max_rows;
+    let most = *args.actors.iter().max().expect("non-empty");
+    supervisor::check_shm_space(&params, n_params, most)?;
+    let spec = BenchSpec {
+        row_len: layout.len,
+        ring_rows,
+        actors: args.actors.clone(),
+        batch_rows: args.batch_rows.clone(),
+        seconds: args.seconds,
+        rounds: args.rounds.max(1),
+        subscriber_buffer: c.ipc.subscriber_buffer as usize,
+        n_params,
+        fingerprint: c.fingerprint(),
+    };
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    println!(
+        "row {} f32 ({:.1} KiB), ring {} rows ({:.0} MB), {} s per transport and configuration in {} rounds, {} batches in flight per actor, {cores} cores",
+        spec.row_len,
+        spec.row_len as f64 * 4.0 / 1024.0,
+        ring_rows,
+        (ring_rows * spec.row_len * 4) as f64 / 1e6,
+        args.seconds,
+        spec.rounds,
+        spec.subscriber_buffer
+    );
+    let r = bench_ipc::run(&spec, |line| eprintln!("  {line}"))?;
+    print!("{}", table(&r));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&r)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The results as markdown tables (also what docs/performance.md holds).
+pub fn table(r: &BenchResult) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n| batch rows | actors | iceoryx2 rows/s | GB/s | of memcpy | p50 / p99 µs | slowest actor | unix socket rows/s | p50 / p99 µs | crossbeam rows/s | iox / socket | iox / crossbeam |"
+    );
+    let _ = writeln!(
+        s,
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for iox in r.throughput.iter().filter(|t| t.transport == "iceoryx2") {
+        let find = |name: &str| {
+            r.throughput.iter().find(|t| {
+                t.transport == name && t.actors == iox.actors && t.batch_rows == iox.batch_rows
+            })
+        };
+        let (Some(sock), Some(xb)) = (find("unix socket"), find("crossbeam")) else {
+            continue;
+        };
+        let mc = iox.memcpy_gb_per_s;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.0} | {:.2} | {:.0} % | {:.0} / {:.0} | {:.0} % | {:.0} | {:.0} / {:.0} | {:.0} | {:.1}x | {:.2}x |",
+            iox.batch_rows,
+            iox.actors,
+            iox.rows_per_s,
+            iox.gb_per_s,
+            100.0 * iox.gb_per_s / mc,
+            iox.latency_p50_us,
+            iox.latency_p99_us,
+            100.0 * iox.min_actor_share,
+            sock.rows_per_s,
+            sock.latency_p50_us,
+            sock.latency_p99_us,
+            xb.rows_per_s,
+            iox.rows_per_s / sock.rows_per_s,
+            iox.rows_per_s / xb.rows_per_s
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nmemcpy into the ring (one thread; \"of memcpy\" compares with the same rounds):"
+    );
+    for (rows, g) in &r.memcpy_gb_per_s {
+        let _ = writeln!(
+            s,
+            "- {rows}-row batches: {g:.2} GB/s (median of all rounds)"
+        );
+    }
+    let lost: u64 = r
+        .throughput
+        .iter()
+        .filter(|t| t.transport == "iceoryx2")
+        .map(|t| t.lost)
+        .sum();
+    let _ = writeln!(
+        s,
+        "\niceoryx2 batches lost (sequence gaps) over all runs: {lost}"
+    );
+    let _ = writeln!(
+        s,
+        "\n| unloaded (1 batch / 2 ms) | batch rows | send → receive p50 / p99 µs | loan → copied p50 / p99 µs |"
+    );
+    let _ = writeln!(s, "|---|---:|---:|---:|");
+    for u in &r.unloaded {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} / {:.1} | {:.0} / {:.0} |",
+            u.transport,
+            u.batch_rows,
+            u.send_to_receive_p50_us,
+            u.send_to_receive_p99_us,
+            u.loan_to_copy_p50_us,
+            u.loan_to_copy_p99_us
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n| weights broadcast | params | per actor p50 / p99 µs | all actors p50 / p99 µs |"
+    );
+    let _ = writeln!(s, "|---:|---:|---:|---:|");
+    for w in &r.weights {
+        let _ = writeln!(
+            s,
+            "| {} actor(s) | {} | {:.0} / {:.0} | {:.0} / {:.0} |",
+            w.actors, w.n_params, w.p50_us, w.p99_us, w.all_p50_us, w.all_p99_us
+        );
+    }
+    s
 }
