@@ -308,13 +308,14 @@ impl Maddpg {
                     update,
                 });
             }
-            buf.grad.clear();
-            buf.grad.resize(agent.critic.n_params(), 0.0);
-            agent
-                .critic
-                .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
-            clip_grad_norm(&mut buf.grad, self.hyper.critic_grad_clip);
-            agent.critic_opt.step(agent.critic.params_mut(), &buf.grad);
+            descend(
+                &mut agent.critic,
+                &mut agent.critic_opt,
+                &mut buf.critic_cache,
+                &buf.d_q,
+                &mut buf.grad,
+                self.hyper.critic_grad_clip,
+            );
             stats.critic_loss.push(loss);
             stats.q_mean.push(q_sum / b as f32);
 
@@ -345,13 +346,21 @@ impl Maddpg {
             agent
                 .critic
                 .backward_input(&mut buf.critic_cache, &buf.d_q, a_cols, &mut buf.d_a);
-            buf.grad.clear();
-            buf.grad.resize(agent.actor.n_params(), 0.0);
-            agent
-                .actor
-                .backward(&mut buf.actor_cache, &buf.d_a, &mut buf.grad, None);
-            clip_grad_norm(&mut buf.grad, self.hyper.actor_grad_clip);
-            agent.actor_opt.step(agent.actor.params_mut(), &buf.grad);
+            // + λ·(1/B)Σ‖a_i‖²: d/da = 2λa/B.
+            if self.hyper.action_l2 > 0.0 {
+                let k = 2.0 * self.hyper.action_l2 / b as f32;
+                for (d, a) in buf.d_a.iter_mut().zip(&buf.a_new) {
+                    *d += k * a;
+                }
+            }
+            descend(
+                &mut agent.actor,
+                &mut agent.actor_opt,
+                &mut buf.actor_cache,
+                &buf.d_a,
+                &mut buf.grad,
+                self.hyper.actor_grad_clip,
+            );
             stats.actor_loss.push(actor_loss);
         }
         // 5. Polyak targets.
@@ -378,5 +387,103 @@ impl Maddpg {
         }
         self.updates += 1;
         Ok(stats)
+    }
+}
+
+/// One optimiser step of `net` on dL/dy = `d_out` through the forward held in `cache`:
+/// backward, clip the gradient norm, Adam.
+fn descend(
+    net: &mut Mlp,
+    opt: &mut Adam,
+    cache: &mut Cache,
+    d_out: &[f32],
+    grad: &mut Vec<f32>,
+    clip: f32,
+) {
+    grad.clear();
+    grad.resize(net.n_params(), 0.0);
+    net.backward(cache, d_out, grad, None);
+    clip_grad_norm(grad, clip);
+    opt.step(net.params_mut(), grad);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use uavnes_shared::Dims;
+    use uavnes_shared::config::ConfigBuilder;
+
+    /// Mean |μ_0(o)| after `updates` updates on rows whose reward is −‖a_0‖² (so the critic
+    /// learns that small actions pay) or 0, with the given action penalty. γ = 0, so Q_0 is the
+    /// reward itself and the actor can follow it as soon as the critic has learnt it.
+    fn mean_abs_action(reward_pulls_to_zero: bool, action_l2: f64, updates: usize) -> f32 {
+        let c = ConfigBuilder::new()
+            .set("users.count=10")
+            .set("maddpg.gamma=0.0")
+            .set("layout.rings=0")
+            .set("maddpg.actor_hidden=[16]")
+            .set("maddpg.critic_hidden=[32]")
+            .set("maddpg.actor_lr=1e-3")
+            .set(&format!("maddpg.action_l2={action_l2}"))
+            .build()
+            .unwrap();
+        let l = RowLayout::new(Dims::from_config(&c));
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+        // Start the actor far from zero actions: every weight ×20.
+        m.agents[0]
+            .actor
+            .params_mut()
+            .iter_mut()
+            .for_each(|p| *p *= 20.0);
+        let b = 32;
+        let mut batch = SampleBatch::default();
+        let mut pr = Vec::new();
+        for _ in 0..updates {
+            batch.rows.clear();
+            for _ in 0..b {
+                let mut row: Vec<f32> = (0..l.len)
+                    .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+                    .collect();
+                let a0: f32 = row[l.agent_action(0)].iter().map(|x| x * x).sum();
+                for i in 0..l.dims.n_uavs {
+                    row[l.reward.start + i] = if reward_pulls_to_zero { -a0 } else { 0.0 };
+                }
+                batch.rows.extend(row);
+            }
+            batch.weights = vec![1.0; b];
+            batch.indices = vec![0; b];
+            batch.keys = vec![0; b];
+            batch.probabilities = vec![1.0 / b as f64; b];
+            m.update(&batch, &mut pr).unwrap();
+        }
+        let mut sc = uavnes_shared::nn::Scratch::new(m.agents[0].actor.shape());
+        let mut out = [0f32; 3];
+        let mut sum = 0.0;
+        for r in batch.rows.chunks(l.len) {
+            m.agents[0]
+                .actor
+                .forward_one(&r[l.agent_obs(0)], &mut sc, &mut out);
+            sum += out.iter().map(|x| x.abs()).sum::<f32>() / 3.0;
+        }
+        sum / b as f32
+    }
+
+    #[test]
+    fn actor_follows_the_critic_towards_better_actions() {
+        let before = mean_abs_action(true, 0.0, 1);
+        let after = mean_abs_action(true, 0.0, 3000);
+        assert!(after < 0.5 * before, "mean |a| {before} → {after}");
+    }
+
+    #[test]
+    fn action_penalty_pulls_actions_to_zero_without_reward() {
+        let without = mean_abs_action(false, 0.0, 1000);
+        let with = mean_abs_action(false, 1.0, 1000);
+        assert!(
+            with < 0.5 * without,
+            "mean |a| without penalty {without}, with {with}"
+        );
     }
 }
