@@ -8,6 +8,7 @@ pub mod actor_process;
 pub mod bench_ipc;
 pub mod cli;
 pub mod evaluation_report;
+pub mod figures;
 pub mod maddpg;
 pub mod optim;
 pub mod rate_limiter;
