@@ -199,6 +199,12 @@ fn train_ipc(
     run_dir: &Path,
     run: RunId,
 ) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.actors <= config.ipc.max_actors,
+        "--actors {} exceeds ipc.max_actors = {}",
+        args.actors,
+        config.ipc.max_actors
+    );
     let params = WireParams::from_config(config);
     let n_params = learner.actor_shape().n_params() * learner.layout.dims.n_uavs;
     supervisor::check_shm_space(&params, n_params, args.actors as usize)?;

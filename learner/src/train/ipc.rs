@@ -265,6 +265,8 @@ pub struct IpcTransport {
     next_weights_sync: Instant,
     cleanup_now: bool,
     no_actor_since: Option<Instant>,
+    /// Why the last spawned actor died before it joined (a broken setup fails fast).
+    failed_before_join: Option<String>,
     weights_version: u64,
     batches_rejected: u64,
     shm_estimate: u64,
@@ -323,6 +325,7 @@ impl IpcTransport {
             next_weights_sync: now + WEIGHTS_SYNC_EVERY,
             cleanup_now: false,
             no_actor_since: None,
+            failed_before_join: None,
             weights_version: 0,
             batches_rejected: 0,
             shm_estimate: supervisor::shm_estimate(&params, opts.n_params, params.max_actors),
@@ -588,6 +591,7 @@ impl IpcTransport {
         })?;
         // Its weights subscriber exists since before the Join: hand it the current weights.
         wire.weights.update_connections()?;
+        self.failed_before_join = None;
         let n = self.live_actor_ids().len();
         self.say(format!(
             "actor {actor_id} (pid {pid}{}) joined; {n} actor(s)",
@@ -745,6 +749,15 @@ impl IpcTransport {
                 "killed"
             };
             slot.retire(end);
+        }
+        if !found && !r.status.success() && !r.stop_requested {
+            self.failed_before_join = Some(format!(
+                "actor {} (pid {}) {} before joining; see {}",
+                r.id,
+                r.pid,
+                supervisor::describe_status(&r.status),
+                r.log.display()
+            ));
         }
         if !r.status.success() && !r.stop_requested && !self.shutting_down {
             let n = self.live_actor_ids().len();
@@ -1017,8 +1030,15 @@ impl IpcTransport {
             return Err(TransportError::Interrupted(signals::name(sig)));
         }
         if let Some(t) = self.no_actor_since {
-            let limit = self.params.send_timeout;
-            if t.elapsed() > limit {
+            // Actors that die before joining point at a broken setup: stop soon, and say why.
+            if let Some(why) = &self.failed_before_join
+                && t.elapsed() > Duration::from_secs(1)
+            {
+                return Err(TransportError::Failed(format!(
+                    "no actor is running: {why}"
+                )));
+            }
+            if t.elapsed() > self.params.send_timeout {
                 return Err(TransportError::NoActors);
             }
         }
