@@ -48,7 +48,8 @@ pub fn print_table(results: &[PolicyEvaluation], config: &Config, seed: u64) {
     print!("{}", table(results));
 }
 
-/// `eval.csv` (one row per policy and episode, then the summaries) and `eval.json`.
+/// `eval.csv` (one row per policy and episode, then the summaries), `eval.json`, and the
+/// evaluation figures (PNG and SVG).
 pub fn write_outputs(
     dir: &Path,
     results: &[PolicyEvaluation],
@@ -84,7 +85,23 @@ pub fn write_outputs(
     write_atomic(
         &dir.join("eval.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
-    )
+    )?;
+    // The paper's Figs. 4 and 5 and the energy comparison, next to the numbers they show.
+    let mut figures = Vec::new();
+    for r in [
+        crate::figures::reward_by_step(results, dir),
+        crate::figures::coverage_by_episode(results, dir),
+        crate::figures::energy(results, dir),
+    ] {
+        figures.extend(r.map_err(std::io::Error::other)?);
+    }
+    for f in figures
+        .iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+    {
+        println!("figure {}", f.display());
+    }
+    Ok(())
 }
 
 /// Write to a temporary file, fsync, rename: a crash never leaves a half-written file.

@@ -16,7 +16,7 @@ use metrics::{MetricsWriter, Totals};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use transport::{Sink, Transport, WeightsMsg};
-use uavnes_shared::config::OnFull;
+use uavnes_shared::config::{LrSchedule, OnFull};
 use uavnes_shared::nn::MlpShape;
 use uavnes_shared::streams::{Stream, StreamRng, rng};
 use uavnes_shared::{Config, Dims, RowLayout};
@@ -214,7 +214,21 @@ impl Learner {
         }
         self.counters.wall_s = start.elapsed().as_secs_f64();
         metrics.flush()?;
-        self.checkpoint()
+        self.checkpoint()?;
+        let decay = match self.config.maddpg.lr_schedule {
+            LrSchedule::StepDecay { at_episode, .. } => Some(at_episode),
+            _ => None,
+        };
+        let curves =
+            crate::figures::training_curve(&self.run_dir.join("metrics.csv"), &self.run_dir, decay)
+                .context("training-curve figure")?;
+        for f in curves
+            .iter()
+            .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        {
+            println!("figure {}", f.display());
+        }
+        Ok(())
     }
 
     fn update_once(&mut self) -> anyhow::Result<UpdateStats> {
