@@ -616,20 +616,40 @@ impl IpcTransport {
             } => {
                 self.reservations.retain(|r| r.pid != pid);
                 let stopped = self.stopping.iter().any(|s| s.0 == actor_id);
+                let end = if stopped { "stopped" } else { "left" };
+                let report = LeaveReport {
+                    batches_delivered,
+                    rows_delivered,
+                    rows_undelivered,
+                };
+                // An actor sends Leave and then exits; its publisher may vanish (and the slot be
+                // retired as "died", or already archived) before this message is read. The
+                // Leave is the authoritative account of how the actor ended.
                 if let Some(Some(slot)) = self
                     .wire
                     .as_mut()
                     .and_then(|w| w.slots.get_mut(actor_id as usize))
                     && slot.session.pid == pid
                 {
-                    slot.session.reported = Some(LeaveReport {
-                        batches_delivered,
-                        rows_delivered,
-                        rows_undelivered,
-                    });
-                    slot.retire(if stopped { "stopped" } else { "left" });
+                    slot.session.reported = Some(report);
+                    slot.retire(end);
+                    if slot.session.end == "died" {
+                        slot.session.end = end.to_string();
+                    }
                     if !self.shutting_down {
                         self.say(format!("actor {actor_id} (pid {pid}) left"));
+                    }
+                } else if let Some(session) = self
+                    .finished
+                    .iter_mut()
+                    .rev()
+                    .find(|f| f.id == actor_id && f.pid == pid && f.reported.is_none())
+                {
+                    session.reported = Some(report);
+                    session.rows_accounted =
+                        Some(rows_delivered == session.rows_received + session.rows_after_end);
+                    if session.end == "died" {
+                        session.end = end.to_string();
                     }
                 }
             }
@@ -1081,6 +1101,8 @@ impl IpcTransport {
                     self.on_reaped(r);
                 }
             }
+            // Actors that exited sent their Leave first: read the ones still queued.
+            let _ = self.poll();
             let ids: Vec<usize> = (0..self.params.max_actors).collect();
             for i in ids {
                 self.remove_slot(i);
