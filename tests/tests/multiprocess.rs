@@ -659,7 +659,13 @@ fn scale_spawns_and_stops_actors() {
     learner
         .wait_lines(3, Duration::from_secs(20), joined)
         .unwrap_or_else(|| panic!("no 3 actors:\n{}", learner.transcript()));
-    let v = run.inspect();
+    // The stats service is republished every 500 ms: wait for a snapshot that has the joins.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut v = run.inspect();
+    while u(&v["actors_connected"]) != 3 && Instant::now() < deadline {
+        thread::sleep(Duration::from_millis(200));
+        v = run.inspect();
+    }
     assert_eq!(u(&v["actors_connected"]), 3, "{v:#}");
     let mut down = Proc::spawn(&["scale", "--run", &run.id, "--actors", "1"]);
     assert!(down.wait_exit(Duration::from_secs(10)).unwrap().success());

@@ -178,6 +178,11 @@ impl Learner {
             // Episodes finished: log, schedule, checkpoint.
             let pending = std::mem::take(&mut totals.pending);
             for (actor, ep) in pending {
+                // A run of N episodes logs N: episodes finished in the same batches as the
+                // N-th are not counted (their rows are in the replay all the same).
+                if self.counters.episodes >= target_episodes {
+                    break;
+                }
                 self.counters.episodes += 1;
                 self.counters.wall_s = start.elapsed().as_secs_f64();
                 metrics.write(
