@@ -5,11 +5,17 @@
 //! | service | pattern | payload | who |
 //! |---|---|---|---|
 //! | `transitions/<id>` | pub-sub + event | `[f32]` rows, [`TransitionHeader`] | actor `id` -> learner |
+//! | `transitions/<id>/space` | event | one `DATA` per batch taken | learner -> actor `id` |
 //! | `weights` | pub-sub + event | `[f32]` params, [`WeightsHeader`] | learner -> actors |
 //! | `control/to_learner` | pub-sub | [`ControlMsg`] | actors, `uavnes scale` -> learner |
 //! | `control/to_actors` | pub-sub | [`ControlMsg`] | learner -> actors |
 //! | `control` | event | created / dropped / dead / data | actors -> learner |
 //! | `stats` | pub-sub | [`LearnerStats`] | learner -> `uavnes inspect` |
+//!
+//! The `space` event lets a publisher that knows (by its count of batches in flight) that the
+//! learner's buffer is full sleep until the learner takes one, instead of entering a `send`
+//! that can only poll (see [`backpressure`]); the count is a hint, the backpressure handler
+//! still bounds every send.
 //!
 //! One transitions service per actor (not one shared service): one subscriber draining several
 //! publishers is unfair under saturation (one publisher was served 3x to 40x more), so the

@@ -47,6 +47,10 @@ const OPEN_RETRIES: u32 = 10;
 pub fn transitions_name(run: &RunId, actor_id: u32) -> String {
     run.service_name(&format!("transitions/{actor_id}"))
 }
+/// The learner -> actor "space freed" event service of `transitions/<actor_id>`.
+pub fn space_name(run: &RunId, actor_id: u32) -> String {
+    run.service_name(&format!("transitions/{actor_id}/space"))
+}
 pub fn weights_name(run: &RunId) -> String {
     run.service_name("weights")
 }
@@ -214,6 +218,21 @@ pub fn open_transitions_events(
         2,
         2 + SPARE_NODES,
     )
+}
+
+/// `uavnes/<run>/transitions/<actor_id>/space` (event): the learner notifies `DATA` each time it
+/// has taken a batch of that actor (a buffer slot is free again); the actor's publisher waits on
+/// it instead of polling when it knows the learner's buffer is full. The notification costs a
+/// shared-memory counter increment, and a datagram only when the actor is not already woken.
+pub fn open_space_events(
+    node: &Node<ipc::Service>,
+    run: &RunId,
+    actor_id: u32,
+    params: &WireParams,
+) -> Result<EventService, WireError> {
+    check_actor(params, actor_id)?;
+    // 2 notifiers: the learner and iceoryx2's dead-node signal; 2 listeners: the actor, a spare.
+    open_event(node, &space_name(run, actor_id), 2, 2, 2 + SPARE_NODES)
 }
 
 /// `uavnes/<run>/weights`: the flat actor weights. History 1 so late joiners get the newest,

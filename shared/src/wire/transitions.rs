@@ -19,8 +19,8 @@ use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use super::backpressure::{PeerWatch, SendCounters, bounded_handler};
 use super::error::WireError;
 use super::qos::{
-    EventService, TransitionsService, events, open_transitions, open_transitions_events,
-    transitions_name,
+    EventService, TransitionsService, events, open_space_events, open_transitions,
+    open_transitions_events, space_name, transitions_name,
 };
 use super::time::monotonic_ns;
 use super::types::{EpisodeRecord, EpisodeStats, FORMAT_VERSION, HeaderError, TransitionHeader};
@@ -44,6 +44,9 @@ pub struct PublisherCounters {
     pub dead_peer_discards: u64,
     /// Total time spent inside `send`, in ns (mostly waiting for buffer space).
     pub send_wait_ns: u64,
+    /// Sends that found the learner's buffer full by the count of batches in flight and slept
+    /// on the learner's "space" event before sending.
+    pub space_waits: u64,
 }
 
 /// What one `send` did.
@@ -79,6 +82,15 @@ pub struct TransitionPublisher {
     _events: EventService,
     publisher: Publisher<ipc::Service, [f32], TransitionHeader>,
     notifier: Notifier<ipc::Service>,
+    _space_events: EventService,
+    /// Wakes when the learner took a batch (see [`TransitionPublisher::wait_for_space`]).
+    space: Listener<ipc::Service>,
+    /// Delivered batches the learner has not taken yet, by our count.
+    in_flight: Cell<u64>,
+    buffer: u64,
+    space_wait: Duration,
+    peers: std::cell::RefCell<Vec<UniqueNodeId>>,
+    space_waits: Cell<u64>,
     watch: Arc<PeerWatch>,
     counters: Arc<SendCounters>,
     seq: Cell<u64>,
@@ -135,6 +147,13 @@ impl TransitionPublisher {
                 service: name.clone(),
                 source,
             })?;
+        let space_events = open_space_events(node, run, actor_id, params)?;
+        let space = space_events.listener_builder().create().map_err(|source| {
+            WireError::CreateListener {
+                service: space_name(run, actor_id),
+                source,
+            }
+        })?;
         let p = TransitionPublisher {
             name,
             actor_id,
@@ -145,6 +164,13 @@ impl TransitionPublisher {
             _events: events,
             publisher,
             notifier,
+            _space_events: space_events,
+            space,
+            in_flight: Cell::new(0),
+            buffer: params.subscriber_buffer as u64,
+            space_wait: params.liveness_check,
+            peers: std::cell::RefCell::new(Vec::new()),
+            space_waits: Cell::new(0),
             watch,
             counters,
             seq: Cell::new(0),
@@ -190,11 +216,73 @@ impl TransitionPublisher {
     }
 
     /// Re-reads which nodes subscribe (watched while a `send` waits); returns their number.
+    /// A different set of subscribers (a new learner) restarts the count of batches in flight.
     pub fn refresh_peers(&self) -> usize {
         let peers = subscriber_nodes(&self.service);
         let n = peers.len();
+        if *self.peers.borrow() != peers {
+            self.in_flight.set(0);
+            let _ = self.drain_space();
+            *self.peers.borrow_mut() = peers.clone();
+        }
         self.watch.set_peers(peers);
         n
+    }
+
+    /// Takes the learner's "space" notifications: one per batch it took.
+    fn drain_space(&self) -> Result<(), WireError> {
+        let mut taken = 0;
+        self.space
+            .try_wait(|a| {
+                if a.id == events::DATA {
+                    taken += a.count;
+                }
+            })
+            .map_err(|source| WireError::Wait {
+                service: self.name.clone(),
+                source,
+            })?;
+        self.in_flight
+            .set(self.in_flight.get().saturating_sub(taken));
+        Ok(())
+    }
+
+    /// Before a send: while the learner's buffer is full by our count, sleep on its "space"
+    /// event (woken the moment it takes a batch) for at most `liveness_check`. A send into a
+    /// full buffer would instead wait in the backpressure handler, which can only poll (its
+    /// sleeps wake late: ~130 us for a 50 us sleep on the 2-core VM) and so lets the buffer
+    /// run dry. The count is a hint: after the bounded wait the send goes ahead and the
+    /// backpressure handler keeps every guarantee (timeout, dead learner).
+    fn wait_for_space(&self) -> Result<(), WireError> {
+        self.drain_space()?;
+        if self.in_flight.get() < self.buffer {
+            return Ok(());
+        }
+        self.space_waits.set(self.space_waits.get() + 1);
+        let start = Instant::now();
+        while self.in_flight.get() >= self.buffer {
+            let left = self.space_wait.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                break;
+            }
+            let mut taken = 0;
+            self.space
+                .timed_wait(
+                    |a| {
+                        if a.id == events::DATA {
+                            taken += a.count;
+                        }
+                    },
+                    left,
+                )
+                .map_err(|source| WireError::Wait {
+                    service: self.name.clone(),
+                    source,
+                })?;
+            self.in_flight
+                .set(self.in_flight.get().saturating_sub(taken));
+        }
+        Ok(())
     }
 
     /// Number of subscribers currently registered on the service.
@@ -268,6 +356,7 @@ impl TransitionPublisher {
             timeout_discards: self.counters.timeout_discards.load(Ordering::Relaxed),
             dead_peer_discards: self.counters.dead_peer_discards.load(Ordering::Relaxed),
             send_wait_ns: self.send_wait_ns.get(),
+            space_waits: self.space_waits.get(),
         }
     }
 
@@ -280,6 +369,8 @@ impl TransitionPublisher {
     ) -> Result<SendOutcome, WireError> {
         // Watch whoever subscribes now (a restarted learner replaces a dead one).
         self.refresh_peers();
+        let t0 = Instant::now();
+        self.wait_for_space()?;
         let seq = self.seq.get();
         self.seq.set(seq + 1);
         let h = sample.user_header_mut();
@@ -296,7 +387,6 @@ impl TransitionPublisher {
             ..TransitionHeader::default()
         };
         let episodes_sent = h.set_episodes(episodes);
-        let t0 = Instant::now();
         let receivers = sample.send().map_err(|source| WireError::Send {
             service: self.name.clone(),
             source,
@@ -306,6 +396,7 @@ impl TransitionPublisher {
             .set(self.send_wait_ns.get() + waited.as_nanos() as u64);
         let delivered = receivers > 0;
         if delivered {
+            self.in_flight.set(self.in_flight.get() + 1);
             self.delivered_batches.set(self.delivered_batches.get() + 1);
             self.delivered_rows
                 .set(self.delivered_rows.get() + rows as u64);
@@ -471,6 +562,9 @@ pub struct TransitionSubscriber {
     _events: EventService,
     subscriber: Subscriber<ipc::Service, [f32], TransitionHeader>,
     listener: Listener<ipc::Service>,
+    _space_events: EventService,
+    /// Tells the actor a buffer slot is free (after every batch taken).
+    space: Notifier<ipc::Service>,
     origin: Cell<Option<u128>>,
     next_seq: Cell<u64>,
     c: Cell<SubscriberCounters>,
@@ -512,6 +606,15 @@ impl TransitionSubscriber {
                 service: name.clone(),
                 source,
             })?;
+        let space_events = open_space_events(node, run, actor_id, params)?;
+        let space = space_events
+            .notifier_builder()
+            .default_event_id(events::DATA)
+            .create()
+            .map_err(|source| WireError::CreateNotifier {
+                service: space_name(run, actor_id),
+                source,
+            })?;
         Ok(TransitionSubscriber {
             name,
             actor_id,
@@ -521,6 +624,8 @@ impl TransitionSubscriber {
             _events: events,
             subscriber,
             listener,
+            _space_events: space_events,
+            space,
             origin: Cell::new(None),
             next_seq: Cell::new(0),
             c: Cell::new(SubscriberCounters::default()),
@@ -621,6 +726,8 @@ impl TransitionSubscriber {
         if let Err(e) = checked {
             c.rejected += 1;
             self.c.set(c);
+            drop(sample);
+            self.space_freed()?;
             return Ok(Recv::Rejected(e));
         }
         let origin = sample.origin().value();
@@ -648,6 +755,17 @@ impl TransitionSubscriber {
         c.max_age_ns = c.max_age_ns.max(age);
         c.episodes.merge(&h.episode_stats());
         self.c.set(c);
-        Ok(Recv::Msg(f(&h, payload)))
+        let out = f(&h, payload);
+        drop(sample); // the slot goes back to the actor ...
+        self.space_freed()?; // ... and the actor learns it at once
+        Ok(Recv::Msg(out))
+    }
+
+    fn space_freed(&self) -> Result<(), WireError> {
+        self.space.notify().map_err(|source| WireError::Notify {
+            service: self.name.clone(),
+            source,
+        })?;
+        Ok(())
     }
 }
