@@ -52,6 +52,9 @@ pub struct Throughput {
     pub lost: u64,
     /// memcpy of the same batches into the ring, median of the same rounds.
     pub memcpy_gb_per_s: f64,
+    /// CPU time of producers and consumer per row moved (what the transport costs a machine
+    /// whose cores are busy with environments and updates).
+    pub cpu_ns_per_row: f64,
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -89,6 +92,8 @@ pub struct BenchSpec {
     pub seconds: f64,
     /// Rounds the measurement time is split into (transports interleaved per round).
     pub rounds: usize,
+    /// Which of "iceoryx2", "socket", "channel" to measure.
+    pub transports: Vec<String>,
     pub subscriber_buffer: usize,
     pub n_params: usize,
     pub fingerprint: u64,
@@ -159,6 +164,8 @@ impl Ring {
 
 struct Tally {
     start: Instant,
+    /// CPU time of every thread of the transport over the window.
+    cpu_ns: u64,
     per_actor: Vec<u64>,
     lat_us: Vec<f64>,
     batches: u64,
@@ -168,6 +175,7 @@ impl Tally {
     fn new(actors: usize) -> Tally {
         Tally {
             start: Instant::now(),
+            cpu_ns: 0,
             per_actor: vec![0; actors],
             lat_us: Vec::with_capacity(1 << 16),
             batches: 0,
@@ -190,6 +198,7 @@ impl Tally {
     ) -> Throughput {
         let dt = self.start.elapsed().as_secs_f64();
         let rows: u64 = self.per_actor.iter().sum();
+        let cpu_ns_per_row = self.cpu_ns as f64 / rows.max(1) as f64;
         let mean = rows as f64 / self.per_actor.len() as f64;
         let min = *self.per_actor.iter().min().unwrap_or(&0) as f64;
         Throughput {
@@ -204,6 +213,50 @@ impl Tally {
             batches: self.batches,
             lost,
             memcpy_gb_per_s: f64::NAN,
+            cpu_ns_per_row,
+        }
+    }
+}
+
+/// CPU time of the calling thread, ns.
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The measured window, opened and closed by the consumer; producers sample their own CPU time
+/// at both edges, so the CPU cost per row covers both ends of the transport.
+#[derive(Default)]
+struct Window {
+    open: AtomicBool,
+    closed: AtomicBool,
+}
+
+#[derive(Default)]
+struct CpuSampler {
+    start: Option<u64>,
+    end: Option<u64>,
+}
+
+impl CpuSampler {
+    fn tick(&mut self, w: &Window) {
+        if self.start.is_none() && w.open.load(Ordering::Relaxed) {
+            self.start = Some(thread_cpu_ns());
+        }
+        if self.start.is_some() && self.end.is_none() && w.closed.load(Ordering::Relaxed) {
+            self.end = Some(thread_cpu_ns());
+        }
+    }
+    fn total(&self) -> u64 {
+        match (self.start, self.end) {
+            (Some(a), Some(b)) => b.saturating_sub(a),
+            (Some(a), None) => thread_cpu_ns().saturating_sub(a),
+            _ => 0,
         }
     }
 }
@@ -243,11 +296,19 @@ fn iox(
     let p = wire_params(spec, batch_rows, actors);
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicU64::new(0));
+    let window = Arc::new(Window::default());
     let node = wire::create_node_with(&run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
     let mut producers = Vec::new();
     for id in 0..actors as u32 {
-        let (run, p, stop, ready) = (run.clone(), p.clone(), stop.clone(), ready.clone());
-        producers.push(thread::spawn(move || -> anyhow::Result<()> {
+        let (run, p, stop, ready, window) = (
+            run.clone(),
+            p.clone(),
+            stop.clone(),
+            ready.clone(),
+            window.clone(),
+        );
+        producers.push(thread::spawn(move || -> anyhow::Result<u64> {
+            let mut cpu = CpuSampler::default();
             let node =
                 wire::create_node_with(&run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
             let tx = TransitionPublisher::create(&node, &run, id, &p)?;
@@ -273,8 +334,9 @@ fn iox(
                 let batch = unsafe { loan.assume_init() };
                 batch.send(0, &[])?;
                 seq += 1;
+                cpu.tick(&window);
             }
-            Ok(())
+            Ok(cpu.total())
         }));
     }
     while ready.load(Ordering::SeqCst) < actors as u64 {
@@ -299,12 +361,15 @@ fn iox(
     let mut warming = true;
     let end_at = Instant::now() + Duration::from_millis(200) + duration;
     let mut rr = 0;
+    let mut cpu0 = 0;
     loop {
         let now = Instant::now();
         if warming && now >= warm {
             warming = false;
             tally = Tally::new(actors);
             send_lat.clear();
+            window.open.store(true, Ordering::Relaxed);
+            cpu0 = thread_cpu_ns();
         }
         if now >= end_at {
             break;
@@ -340,6 +405,8 @@ fn iox(
             .map_err(|e| anyhow::anyhow!("WaitSet: {e:?}"))?;
         }
     }
+    window.closed.store(true, Ordering::Relaxed);
+    tally.cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
     let lost: u64 = subs.iter().map(|s| s.counters().seq_gaps).sum();
     stop.store(true, Ordering::SeqCst);
     drop(guards);
@@ -352,7 +419,8 @@ fn iox(
         thread::sleep(Duration::from_micros(200));
     }
     for h in handles.drain(..) {
-        h.join()
+        tally.cpu_ns += h
+            .join()
             .map_err(|_| anyhow::anyhow!("producer panicked"))??;
     }
     drop(subs);
@@ -374,14 +442,16 @@ fn uds(
     ring: &mut Ring,
 ) -> anyhow::Result<(Tally, u64, Vec<f64>)> {
     let stop = Arc::new(AtomicBool::new(false));
+    let window = Arc::new(Window::default());
     let mut readers = Vec::new();
     let mut producers = Vec::new();
     let row_len = spec.row_len;
     for id in 0..actors as u32 {
         let (mut w, r) = UnixStream::pair()?;
         readers.push(r);
-        let stop = stop.clone();
+        let (stop, window) = (stop.clone(), window.clone());
         producers.push(thread::spawn(move || {
+            let mut cpu = CpuSampler::default();
             let n = batch_rows * row_len;
             let mut rows = vec![0f32; n];
             let mut buf: Vec<u8> = Vec::with_capacity(4 + UDS_HEADER + 4 * n);
@@ -413,10 +483,12 @@ fn uds(
                     dst.copy_from_slice(&x.to_le_bytes());
                 }
                 if w.write_all(&buf).is_err() {
-                    return;
+                    break;
                 }
                 seq += 1;
+                cpu.tick(&window);
             }
+            cpu.total()
         }));
     }
     let mut fds: Vec<libc::pollfd> = readers
@@ -436,12 +508,15 @@ fn uds(
     let mut warming = true;
     let end_at = warm + duration;
     let mut rr = 0;
+    let mut cpu0 = 0;
     loop {
         let now = Instant::now();
         if warming && now >= warm {
             warming = false;
             tally = Tally::new(actors);
             send_lat.clear();
+            window.open.store(true, Ordering::Relaxed);
+            cpu0 = thread_cpu_ns();
         }
         if now >= end_at {
             break;
@@ -478,10 +553,12 @@ fn uds(
         }
         rr = (rr + 1) % actors;
     }
+    window.closed.store(true, Ordering::Relaxed);
+    tally.cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
     stop.store(true, Ordering::SeqCst);
     drop(readers); // producers' writes fail: they exit
     for h in producers {
-        let _ = h.join();
+        tally.cpu_ns += h.join().unwrap_or(0);
     }
     Ok((tally, lost, send_lat))
 }
@@ -498,6 +575,7 @@ fn channel(
     ring: &mut Ring,
 ) -> anyhow::Result<(Tally, u64, Vec<f64>)> {
     let stop = Arc::new(AtomicBool::new(false));
+    let window = Arc::new(Window::default());
     let (tx, rx): (Sender<ChannelBatch>, Receiver<ChannelBatch>) =
         bounded(spec.subscriber_buffer * actors);
     let mut returns = Vec::new();
@@ -511,10 +589,12 @@ fn channel(
                 .expect("fresh channel");
         }
         returns.push(back_tx);
-        let (tx, stop) = (tx.clone(), stop.clone());
+        let (tx, stop, window) = (tx.clone(), stop.clone(), window.clone());
         producers.push(thread::spawn(move || {
+            let mut cpu = CpuSampler::default();
             let mut seq = 0u64;
             while !stop.load(Ordering::Relaxed) {
+                cpu.tick(&window);
                 let Ok(mut rows) = back_rx.recv_timeout(Duration::from_millis(50)) else {
                     continue;
                 };
@@ -528,15 +608,16 @@ fn channel(
                         Ok(()) => break,
                         Err(crossbeam_channel::SendTimeoutError::Timeout(back)) => {
                             if stop.load(Ordering::Relaxed) {
-                                return;
+                                return cpu.total();
                             }
                             item = back;
                         }
-                        Err(_) => return,
+                        Err(_) => return cpu.total(),
                     }
                 }
                 seq += 1;
             }
+            cpu.total()
         }));
     }
     drop(tx);
@@ -544,11 +625,14 @@ fn channel(
     let warm = Instant::now() + Duration::from_millis(200);
     let mut warming = true;
     let end_at = warm + duration;
+    let mut cpu0 = 0;
     loop {
         let now = Instant::now();
         if warming && now >= warm {
             warming = false;
             tally = Tally::new(actors);
+            window.open.store(true, Ordering::Relaxed);
+            cpu0 = thread_cpu_ns();
         }
         if now >= end_at {
             break;
@@ -561,6 +645,8 @@ fn channel(
         tally.add(id, rows.len() / row_len, loan);
         let _ = returns[id].try_send(rows);
     }
+    window.closed.store(true, Ordering::Relaxed);
+    tally.cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
     stop.store(true, Ordering::SeqCst);
     while producers.iter().any(|h| !h.is_finished()) {
         while let Ok((id, _, rows)) = rx.try_recv() {
@@ -569,7 +655,7 @@ fn channel(
         thread::sleep(Duration::from_millis(1));
     }
     for h in producers {
-        let _ = h.join();
+        tally.cpu_ns += h.join().unwrap_or(0);
     }
     Ok((tally, 0, Vec::new()))
 }
@@ -715,20 +801,27 @@ pub fn run(spec: &BenchSpec, mut progress: impl FnMut(&str)) -> anyhow::Result<B
         for &actors in &spec.actors {
             let mut by: [Vec<Throughput>; 3] = Default::default();
             let mut mc = Vec::new();
+            let on = |name: &str| spec.transports.iter().any(|t| t == name);
             for _ in 0..rounds {
                 mc.push(memcpy(spec, rows, slice, &mut ring) / 1e9);
-                let (t, lost, _) = iox(spec, actors, rows, slice, None, &mut ring)?;
-                by[0].push(t.finish("iceoryx2", rows, spec.row_len, lost));
-                let (t, lost, _) = uds(spec, actors, rows, slice, None, &mut ring)?;
-                by[1].push(t.finish("unix socket", rows, spec.row_len, lost));
-                let (t, lost, _) = channel(spec, actors, rows, slice, &mut ring)?;
-                by[2].push(t.finish("crossbeam", rows, spec.row_len, lost));
+                if on("iceoryx2") {
+                    let (t, lost, _) = iox(spec, actors, rows, slice, None, &mut ring)?;
+                    by[0].push(t.finish("iceoryx2", rows, spec.row_len, lost));
+                }
+                if on("socket") {
+                    let (t, lost, _) = uds(spec, actors, rows, slice, None, &mut ring)?;
+                    by[1].push(t.finish("unix socket", rows, spec.row_len, lost));
+                }
+                if on("channel") {
+                    let (t, lost, _) = channel(spec, actors, rows, slice, &mut ring)?;
+                    by[2].push(t.finish("crossbeam", rows, spec.row_len, lost));
+                }
             }
             let mc_median = percentile(&mut mc, 0.5);
             memcpys.extend(mc);
             let mut line =
                 format!("{rows}-row batches, {actors} actor(s): memcpy {mc_median:.2} GB/s");
-            for mut v in by {
+            for mut v in by.into_iter().filter(|v| !v.is_empty()) {
                 let lost: u64 = v.iter().map(|t| t.lost).sum();
                 v.sort_by(|a, b| a.rows_per_s.total_cmp(&b.rows_per_s));
                 let mut m = v[v.len() / 2].clone();

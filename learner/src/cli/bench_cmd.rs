@@ -25,6 +25,9 @@ pub struct BenchIpcArgs {
     /// Rows per batch to measure.
     #[arg(long, value_delimiter = ',', default_value = "16,64,256")]
     pub batch_rows: Vec<usize>,
+    /// Transports to measure (iceoryx2, socket, channel).
+    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,socket,channel")]
+    pub transports: Vec<String>,
     /// Rows of the learner's ring (default: the config's replay.capacity).
     #[arg(long)]
     pub ring_rows: Option<usize>,
@@ -50,6 +53,12 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
         args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0,
         "--seconds must be in (0, 600]"
     );
+    for t in &args.transports {
+        anyhow::ensure!(
+            ["iceoryx2", "socket", "channel"].contains(&t.as_str()),
+            "--transports: unknown transport {t:?} (iceoryx2, socket, channel)"
+        );
+    }
     let layout = RowLayout::new(Dims::from_config(&c));
     let n_params = actor_shape(&c, layout.dims.obs).n_params() * layout.dims.n_uavs;
     let ring_rows = args.ring_rows.unwrap_or(c.replay.capacity as usize);
@@ -69,6 +78,7 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
         batch_rows: args.batch_rows.clone(),
         seconds: args.seconds,
         rounds: args.rounds.max(1),
+        transports: args.transports.clone(),
         subscriber_buffer: c.ipc.subscriber_buffer as usize,
         n_params,
         fingerprint: c.fingerprint(),
@@ -97,6 +107,11 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
 pub fn table(r: &BenchResult) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    let find = |name: &str, actors: usize, rows: usize| {
+        r.throughput
+            .iter()
+            .find(|t| t.transport == name && t.actors == actors && t.batch_rows == rows)
+    };
     let _ = writeln!(
         s,
         "\n| batch rows | actors | iceoryx2 rows/s | GB/s | of memcpy | p50 / p99 µs | slowest actor | unix socket rows/s | p50 / p99 µs | crossbeam rows/s | iox / socket | iox / crossbeam |"
@@ -105,33 +120,57 @@ pub fn table(r: &BenchResult) -> String {
         s,
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
+    let dash = |t: Option<&bench_ipc::Throughput>, f: &dyn Fn(&bench_ipc::Throughput) -> String| {
+        t.map_or("-".to_string(), f)
+    };
     for iox in r.throughput.iter().filter(|t| t.transport == "iceoryx2") {
-        let find = |name: &str| {
-            r.throughput.iter().find(|t| {
-                t.transport == name && t.actors == iox.actors && t.batch_rows == iox.batch_rows
-            })
-        };
-        let (Some(sock), Some(xb)) = (find("unix socket"), find("crossbeam")) else {
-            continue;
-        };
-        let mc = iox.memcpy_gb_per_s;
+        let sock = find("unix socket", iox.actors, iox.batch_rows);
+        let xb = find("crossbeam", iox.actors, iox.batch_rows);
         let _ = writeln!(
             s,
-            "| {} | {} | {:.0} | {:.2} | {:.0} % | {:.0} / {:.0} | {:.0} % | {:.0} | {:.0} / {:.0} | {:.0} | {:.1}x | {:.2}x |",
+            "| {} | {} | {:.0} | {:.2} | {:.0} % | {:.0} / {:.0} | {:.0} % | {} | {} | {} | {} | {} |",
             iox.batch_rows,
             iox.actors,
             iox.rows_per_s,
             iox.gb_per_s,
-            100.0 * iox.gb_per_s / mc,
+            100.0 * iox.gb_per_s / iox.memcpy_gb_per_s,
             iox.latency_p50_us,
             iox.latency_p99_us,
             100.0 * iox.min_actor_share,
-            sock.rows_per_s,
-            sock.latency_p50_us,
-            sock.latency_p99_us,
-            xb.rows_per_s,
-            iox.rows_per_s / sock.rows_per_s,
-            iox.rows_per_s / xb.rows_per_s
+            dash(sock, &|t| format!("{:.0}", t.rows_per_s)),
+            dash(sock, &|t| format!(
+                "{:.0} / {:.0}",
+                t.latency_p50_us, t.latency_p99_us
+            )),
+            dash(xb, &|t| format!("{:.0}", t.rows_per_s)),
+            dash(sock, &|t| format!("{:.1}x", iox.rows_per_s / t.rows_per_s)),
+            dash(xb, &|t| format!("{:.2}x", iox.rows_per_s / t.rows_per_s)),
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nCPU time of all producer and consumer threads per row moved (ns; the fill of every value is in all three):\n"
+    );
+    let _ = writeln!(
+        s,
+        "| batch rows | actors | iceoryx2 | unix socket | crossbeam | socket / iox |"
+    );
+    let _ = writeln!(s, "|---:|---:|---:|---:|---:|---:|");
+    for iox in r.throughput.iter().filter(|t| t.transport == "iceoryx2") {
+        let sock = find("unix socket", iox.actors, iox.batch_rows);
+        let xb = find("crossbeam", iox.actors, iox.batch_rows);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.0} | {} | {} | {} |",
+            iox.batch_rows,
+            iox.actors,
+            iox.cpu_ns_per_row,
+            dash(sock, &|t| format!("{:.0}", t.cpu_ns_per_row)),
+            dash(xb, &|t| format!("{:.0}", t.cpu_ns_per_row)),
+            dash(sock, &|t| format!(
+                "{:.1}x",
+                t.cpu_ns_per_row / iox.cpu_ns_per_row
+            )),
         );
     }
     let _ = writeln!(
