@@ -47,14 +47,15 @@ fn bench(c: &mut Criterion) {
             let layout = RowLayout::new(dims);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
             let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
-            let mut batch = SampleBatch::default();
-            batch.rows = (0..b * layout.len)
-                .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-                .collect();
-            batch.weights = vec![1.0; b];
-            batch.indices = vec![0; b];
-            batch.keys = vec![0; b];
-            batch.probabilities = vec![1.0 / b as f64; b];
+            let batch = SampleBatch {
+                rows: (0..b * layout.len)
+                    .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+                    .collect(),
+                weights: vec![1.0; b],
+                indices: vec![0; b],
+                keys: vec![0; b],
+                probabilities: vec![1.0 / b as f64; b],
+            };
             let mut pr = Vec::new();
             let a = m.agents[0].actor.shape().sizes.clone();
             let q = m.agents[0].critic.shape().sizes.clone();
