@@ -106,6 +106,13 @@ pub struct Env {
     cell_demand_mbps: Vec<f64>,
     cell_load: Vec<f64>,
     needs_service: Vec<bool>,
+    /// Per user: covered at the last step (false at the episode's start).
+    covered_last: Vec<bool>,
+    /// Per cell: the mean position of its users that need service, how many they are, and
+    /// how many of them were not covered at the last step.
+    cell_centroid_xy_m: Vec<Xy>,
+    cell_unserved: Vec<u32>,
+    cell_uncovered: Vec<u32>,
     links: Links,
     coverage: Coverage,
     rewards: Vec<f64>,
@@ -159,6 +166,10 @@ impl Env {
             cell_demand_mbps: vec![0.0; k],
             cell_load: vec![0.0; k],
             needs_service: Vec::with_capacity(m),
+            covered_last: vec![false; m],
+            cell_centroid_xy_m: vec![[0.0; 2]; k],
+            cell_unserved: vec![0; k],
+            cell_uncovered: vec![0; k],
             links: Links::default(),
             coverage: Coverage::default(),
             rewards: vec![0.0; n],
@@ -237,6 +248,8 @@ impl Env {
             self.uav_power_w[i] = self.start_power_w;
         }
         self.rng_fading = sub_rng(seed, EpisodeStream::Fading);
+        self.covered_last.clear();
+        self.covered_last.resize(m, false);
         self.refresh();
     }
 
@@ -270,6 +283,8 @@ impl Env {
         self.cells.set_states(&s.cell_states);
         self.uav_xy_m.clone_from(&s.uav_xy_m);
         self.uav_power_w.clone_from(&s.uav_power_w);
+        self.covered_last.clear();
+        self.covered_last.resize(m, false);
         self.refresh();
     }
 
@@ -290,12 +305,24 @@ impl Env {
         let k = self.layout.n_cells();
         self.needs_service.clear();
         self.links.clear(n);
+        self.cell_centroid_xy_m
+            .iter_mut()
+            .for_each(|c| *c = [0.0; 2]);
+        self.cell_unserved.iter_mut().for_each(|c| *c = 0);
+        self.cell_uncovered.iter_mut().for_each(|c| *c = 0);
         for j in 0..self.users_xy_m.len() {
-            let needs = !states[self.home_cell[j]].is_active();
+            let home = self.home_cell[j];
+            let needs = !states[home].is_active();
             self.needs_service.push(needs);
             if !needs {
                 continue;
             }
+            let u = self.users_xy_m[j];
+            self.cell_unserved[home] += 1;
+            self.cell_uncovered[home] += u32::from(!self.covered_last[j]);
+            let c = &mut self.cell_centroid_xy_m[home];
+            c[0] += u[0];
+            c[1] += u[1];
             for _ in 0..n {
                 let f = if self.mean_channel {
                     1.0
@@ -318,6 +345,12 @@ impl Env {
             }
             self.links
                 .push_user(j as u32, self.users_xy_m[j], demand[j], interference);
+        }
+        for (c, &n) in self.cell_centroid_xy_m.iter_mut().zip(&self.cell_unserved) {
+            if n > 0 {
+                c[0] /= f64::from(n);
+                c[1] /= f64::from(n);
+            }
         }
         // The UAV gains are computed where they are needed: at the positions after the next
         // move (in `step`), or at candidate positions by a policy that searches (Greedy).
@@ -354,6 +387,10 @@ impl Env {
             info.coverage += self.c_per_uav[i];
             info.uav_energy_j += e;
             info.mean_reward += self.rewards[i] / n as f64;
+        }
+        self.covered_last.iter_mut().for_each(|c| *c = false);
+        for (&j, &c) in self.links.users.iter().zip(&self.coverage.covered) {
+            self.covered_last[j as usize] = c;
         }
         let (gbs, all_on) = self.gbs_energy_j();
         info.gbs_energy_j = gbs;
@@ -395,12 +432,16 @@ impl Env {
             demand_scale_mbps: self.demand_scale_mbps,
             radius_m: self.radius_m,
             n_slots: self.dims.n_slots,
+            n_clusters: self.dims.n_clusters,
             uav_xy_m: &self.uav_xy_m,
             uav_power_w: &self.uav_power_w,
             users_xy_m: &self.users_xy_m,
             demand_mbps: self.traffic.demand_mbps(),
             needs_service: &self.needs_service,
             cell_states: self.cells.states(),
+            cell_centroid_xy_m: &self.cell_centroid_xy_m,
+            cell_unserved: &self.cell_unserved,
+            cell_uncovered: &self.cell_uncovered,
         }
     }
 

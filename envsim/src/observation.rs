@@ -11,20 +11,32 @@ pub struct View<'a> {
     pub demand_scale_mbps: f64,
     pub radius_m: f64,
     pub n_slots: usize,
+    pub n_clusters: usize,
     pub uav_xy_m: &'a [Xy],
     pub uav_power_w: &'a [f64],
     pub users_xy_m: &'a [Xy],
     pub demand_mbps: &'a [f64],
     pub needs_service: &'a [bool],
     pub cell_states: &'a [CellState],
+    /// Per cell: mean position of its users needing service (m) and their number.
+    pub cell_centroid_xy_m: &'a [Xy],
+    pub cell_unserved: &'a [u32],
+    /// Per cell: how many of those users were not covered at the last step.
+    pub cell_uncovered: &'a [u32],
 }
 
-/// Most observed user slots supported without allocation.
-pub const MAX_SLOTS: usize = 32;
+/// Users per unit of an observed cluster's count (the count is divided by this).
+const CLUSTER_USERS_SCALE: f64 = 10.0;
+
+/// Most observed user slots (and unserved cells) supported without allocation.
+pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
 
 impl View<'_> {
     /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
-    /// (Δx, Δy, R_req) | cell states]; positions / half-width, power / P_max, demand / 10 Mbit/s.
+    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not covered at the last step / 10)];
+    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last part (our extension,
+    /// `observation.clusters`, docs/scenario.md) is empty in the paper's o_i: it restates what
+    /// the cell states and the known layout imply, as directions a small network can use.
     pub fn observation(&self, i: usize, out: &mut [f32]) {
         let w = self.half_width_m;
         let mut at = 0;
@@ -56,36 +68,43 @@ impl View<'_> {
         for s in self.cell_states {
             put(f64::from(s.code()));
         }
+        let (nearest, n) = self.nearest_clusters(q);
+        for &(_, k) in &nearest[..n] {
+            let c = self.cell_centroid_xy_m[k];
+            put((c[0] - q[0]) / w);
+            put((c[1] - q[1]) / w);
+            put(f64::from(self.cell_unserved[k]) / CLUSTER_USERS_SCALE);
+            put(f64::from(self.cell_uncovered[k]) / CLUSTER_USERS_SCALE);
+        }
+        for _ in n..self.n_clusters {
+            put(0.0);
+            put(0.0);
+            put(0.0);
+            put(0.0);
+        }
+    }
+
+    /// The `n_clusters` cells with users needing service nearest to `q` (by their users' mean
+    /// position), ascending distance, ties to the lower cell index.
+    pub fn nearest_clusters(&self, q: Xy) -> ([(f64, usize); MAX_SLOTS], usize) {
+        let candidates = self
+            .cell_centroid_xy_m
+            .iter()
+            .zip(self.cell_unserved)
+            .enumerate()
+            .filter(|(_, (_, users))| **users > 0)
+            .map(|(k, (c, _))| ((c[0] - q[0]).hypot(c[1] - q[1]), k));
+        nearest_k(self.n_clusters, candidates)
     }
 
     /// The `n_slots` nearest sleeping-cell users within the radius (inclusive), ascending
     /// distance, exact ties to the lower user index (a stable insertion in index order).
     pub fn nearest_users(&self, q: Xy) -> ([(f64, usize); MAX_SLOTS], usize) {
-        let mut best = [(f64::INFINITY, usize::MAX); MAX_SLOTS];
-        let cap = self.n_slots.min(MAX_SLOTS);
-        let mut n = 0;
-        for (j, p) in self.users_xy_m.iter().enumerate() {
-            if !self.needs_service[j] {
-                continue;
-            }
+        let candidates = self.users_xy_m.iter().enumerate().filter_map(|(j, p)| {
             let d = (p[0] - q[0]).hypot(p[1] - q[1]);
-            if d > self.radius_m || (n == cap && d >= best[n - 1].0) {
-                continue;
-            }
-            // Insert after every entry with distance <= d: equal distances keep index order.
-            let mut at = if n < cap { n } else { cap - 1 };
-            while at > 0 && best[at - 1].0 > d {
-                if at < cap {
-                    best[at] = best[at - 1];
-                }
-                at -= 1;
-            }
-            best[at] = (d, j);
-            if n < cap {
-                n += 1;
-            }
-        }
-        (best, n)
+            (self.needs_service[j] && d <= self.radius_m).then_some((d, j))
+        });
+        nearest_k(self.n_slots, candidates)
     }
 
     /// s = [per user (x, y, R_req, needs-service) | cell states | per UAV (x, y, P)].
@@ -111,4 +130,36 @@ impl View<'_> {
             put(p / self.p_max_w);
         }
     }
+}
+
+/// The `k` (at most [`MAX_SLOTS`]) candidates of least distance, ascending, equal distances in
+/// the order they came (a stable insertion), without allocating.
+fn nearest_k(
+    k: usize,
+    candidates: impl Iterator<Item = (f64, usize)>,
+) -> ([(f64, usize); MAX_SLOTS], usize) {
+    let mut best = [(f64::INFINITY, usize::MAX); MAX_SLOTS];
+    let cap = k.min(MAX_SLOTS);
+    let mut n = 0;
+    if cap == 0 {
+        return (best, 0);
+    }
+    for (d, j) in candidates {
+        if n == cap && d >= best[n - 1].0 {
+            continue;
+        }
+        // Insert after every entry with distance <= d: equal distances keep arrival order.
+        let mut at = if n < cap { n } else { cap - 1 };
+        while at > 0 && best[at - 1].0 > d {
+            if at < cap {
+                best[at] = best[at - 1];
+            }
+            at -= 1;
+        }
+        best[at] = (d, j);
+        if n < cap {
+            n += 1;
+        }
+    }
+    (best, n)
 }

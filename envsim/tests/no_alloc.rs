@@ -3,7 +3,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use uavnes_envsim::{Action, Env};
-use uavnes_shared::Config;
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -27,7 +26,12 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_and_observe_do_not_allocate() {
-    let c = Config::default_scenario();
+    // With the unserved-cell part of o_i too, whatever the default.
+    let c = uavnes_shared::config::ConfigBuilder::new()
+        .set("observation.clusters=4")
+        .build()
+        .unwrap();
+    assert_eq!(c.observation.clusters, 4);
     let mut env = Env::new(&c);
     let mut obs = vec![0f32; env.dims.obs * env.dims.n_uavs];
     let mut state = vec![0f32; env.dims.state];

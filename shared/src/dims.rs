@@ -10,6 +10,10 @@ pub const STATE_PER_USER: usize = 4;
 pub const PER_UAV: usize = 3;
 /// Values per observed user slot: (Δx, Δy, R_req).
 pub const PER_USER_SLOT: usize = 3;
+/// Values per observed unserved cell: (Δx, Δy, users needing service, of them not covered).
+pub const PER_CLUSTER: usize = 4;
+/// Most unserved cells an observation can carry.
+pub const MAX_CLUSTERS: usize = 32;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -21,7 +25,9 @@ pub struct Dims {
     pub n_users: usize,
     /// Observed user slots per UAV.
     pub n_slots: usize,
-    /// |o_i| = 3 + 3(N−1) + 3·slots + K.
+    /// Observed unserved cells per UAV (0: the paper's o_i).
+    pub n_clusters: usize,
+    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters.
     pub obs: usize,
     /// |s| = 4M + K + 3N.
     pub state: usize,
@@ -29,22 +35,34 @@ pub struct Dims {
 
 impl Dims {
     pub fn new(n_uavs: usize, n_cells: usize, n_users: usize, n_slots: usize) -> Dims {
+        Dims::with_clusters(n_uavs, n_cells, n_users, n_slots, 0)
+    }
+
+    pub fn with_clusters(
+        n_uavs: usize,
+        n_cells: usize,
+        n_users: usize,
+        n_slots: usize,
+        n_clusters: usize,
+    ) -> Dims {
         Dims {
             n_uavs,
             n_cells,
             n_users,
             n_slots,
-            obs: PER_UAV * n_uavs + PER_USER_SLOT * n_slots + n_cells,
+            n_clusters,
+            obs: PER_UAV * n_uavs + PER_USER_SLOT * n_slots + n_cells + PER_CLUSTER * n_clusters,
             state: STATE_PER_USER * n_users + n_cells + PER_UAV * n_uavs,
         }
     }
 
     pub fn from_config(c: &Config) -> Dims {
-        Dims::new(
+        Dims::with_clusters(
             c.uav.count as usize,
             n_sites(c.layout.rings) * c.layout.boresights_deg.len(),
             c.users.count as usize,
             c.observation.nearest_users as usize,
+            c.observation.clusters as usize,
         )
     }
 

@@ -211,6 +211,9 @@ pub struct Observation {
     pub nearest_users: u32,
     pub radius_m: f64,
     pub demand_scale_mbps: f64,
+    /// Nearest unserved cells appended to o_i (0: the paper's o_i exactly).
+    #[serde(default)]
+    pub clusters: u32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

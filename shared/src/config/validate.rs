@@ -255,6 +255,12 @@ impl Config {
         c.at_least_one("observation.nearest_users", o.nearest_users.into());
         c.positive("observation.radius_m", o.radius_m);
         c.positive("observation.demand_scale_mbps", o.demand_scale_mbps);
+        c.range(
+            "observation.clusters",
+            f64::from(o.clusters),
+            0.0,
+            crate::dims::MAX_CLUSTERS as f64,
+        );
 
         c.non_negative("reward.w_coverage", self.reward.w_coverage);
         c.non_negative("reward.w_energy", self.reward.w_energy);

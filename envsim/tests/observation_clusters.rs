@@ -1,0 +1,124 @@
+//! The unserved-cell part of o_i (`observation.clusters`), checked against a direct
+//! recomputation from the environment's users, cells and last coverage.
+
+use uavnes_envsim::{Action, Env, baselines};
+use uavnes_shared::Config;
+use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::dims::PER_CLUSTER;
+
+fn config(clusters: u32) -> Config {
+    ConfigBuilder::new()
+        .set(&format!("observation.clusters={clusters}"))
+        .build()
+        .unwrap()
+}
+
+/// (distance, Δx/w, Δy/w, users/10, uncovered/10) of every cell with users needing service,
+/// nearest first, from the users' positions, home cells and the coverage of the last step.
+fn expected(env: &Env, i: usize, covered_last: &[bool]) -> Vec<[f64; 5]> {
+    let k = env.cell_states().len();
+    let mut sum = vec![[0.0f64; 2]; k];
+    let mut n = vec![0u32; k];
+    let mut unc = vec![0u32; k];
+    for (j, p) in env.users_xy_m().iter().enumerate() {
+        if env.needs_service()[j] {
+            let c = env.home_cells()[j];
+            sum[c][0] += p[0];
+            sum[c][1] += p[1];
+            n[c] += 1;
+            unc[c] += u32::from(!covered_last[j]);
+        }
+    }
+    let q = env.uav_xy_m()[i];
+    let w = env.view().half_width_m;
+    let mut out: Vec<[f64; 5]> = (0..k)
+        .filter(|&c| n[c] > 0)
+        .map(|c| {
+            let x = sum[c][0] / f64::from(n[c]);
+            let y = sum[c][1] / f64::from(n[c]);
+            let d = (x - q[0]).hypot(y - q[1]);
+            [
+                d,
+                (x - q[0]) / w,
+                (y - q[1]) / w,
+                f64::from(n[c]) / 10.0,
+                f64::from(unc[c]) / 10.0,
+            ]
+        })
+        .collect();
+    out.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    out
+}
+
+#[test]
+fn zero_clusters_is_the_papers_observation() {
+    let env = Env::new(&config(0));
+    assert_eq!(
+        env.dims.obs,
+        3 + 6 + 15 + 21,
+        "|o_i| of the paper with N = 3, 5 slots, K = 21"
+    );
+}
+
+#[test]
+fn clusters_append_to_the_papers_observation_and_match_a_recomputation() {
+    let slots = 4;
+    let c = config(slots);
+    let mut env = Env::new(&c);
+    let mut paper = Env::new(&config(0));
+    assert_eq!(env.dims.obs, paper.dims.obs + PER_CLUSTER * slots as usize);
+    let mut policy = baselines::by_name("knn", &c).unwrap();
+    let mut checked_uncovered = 0;
+    for seed in [3u64, 11, 29] {
+        env.reset(seed);
+        paper.reset(seed);
+        policy.reset(&env, seed);
+        let m = env.users_xy_m().len();
+        let mut covered_last = vec![false; m];
+        let mut actions = vec![Action::default(); env.dims.n_uavs];
+        let (mut o, mut po) = (vec![0f32; env.dims.obs], vec![0f32; paper.dims.obs]);
+        loop {
+            for i in 0..env.dims.n_uavs {
+                env.observation(i, &mut o);
+                paper.observation(i, &mut po);
+                assert_eq!(&o[..po.len()], &po[..], "prefix = the paper's o_i");
+                let want = expected(&env, i, &covered_last);
+                let tail = &o[po.len()..];
+                for (s, slot) in tail.chunks(PER_CLUSTER).enumerate() {
+                    match want.get(s) {
+                        Some(e) => {
+                            for v in 0..PER_CLUSTER {
+                                let diff = (f64::from(slot[v]) - e[v + 1]).abs();
+                                assert!(
+                                    diff < 1e-5,
+                                    "seed {seed} t {} uav {i} slot {s}: {slot:?} vs {e:?}",
+                                    env.t()
+                                );
+                            }
+                            if e[4] < e[3] {
+                                checked_uncovered += 1;
+                            }
+                        }
+                        None => assert_eq!(slot, [0.0; PER_CLUSTER], "empty slot is zero"),
+                    }
+                }
+            }
+            policy.act(&env, &mut actions);
+            // The step evaluates coverage on this step's links; its end rebuilds them for t + 1.
+            let users = env.links().users.clone();
+            let info = env.step(&actions);
+            paper.step(&actions);
+            covered_last.iter_mut().for_each(|c| *c = false);
+            for (&j, &cov) in users.iter().zip(&env.coverage().covered) {
+                covered_last[j as usize] = cov;
+            }
+            if info.done {
+                break;
+            }
+        }
+    }
+    assert!(
+        checked_uncovered > 100,
+        "the uncovered count was below the total only {checked_uncovered} times"
+    );
+}
