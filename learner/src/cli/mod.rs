@@ -114,12 +114,27 @@ pub fn main_entry() -> ExitCode {
     // away) as warnings on stderr; we handle them. IOX2_LOG_LEVEL overrides.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
+    if let Some(threads) = gemm_threads(&cli.command) {
+        // SAFETY: nothing has spawned a thread yet (argument parsing is single-threaded).
+        unsafe { uavnes_shared::nn::gemm::cap_threads_unless_chosen(threads) };
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("uavnes: error: {}", one_line(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// GEMM threads for the learner's products: the cores its actors (processes or threads) leave
+/// free, at least one; an actor process gets one. Other commands keep matrixmultiply's default.
+fn gemm_threads(command: &Command) -> Option<usize> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match command {
+        Command::Train(a) => Some(cores.saturating_sub(a.actors as usize).max(1)),
+        Command::Actor(_) => Some(1),
+        _ => None,
     }
 }
 

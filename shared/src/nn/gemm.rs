@@ -207,6 +207,26 @@ pub fn gemm(kernel: Kernel, alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32,
     }
 }
 
+/// Caps the threads one `matrixmultiply` product may use at `threads`, unless the user chose
+/// with `MATMUL_NUM_THREADS`; returns the cap in force. matrixmultiply reads the variable once,
+/// at its first product. Why cap: its workers wait by yielding in a loop, so on a host whose
+/// cores also run actors they take time from the actors (measured in docs/performance.md).
+///
+/// # Safety
+/// Sets an environment variable: call it before any other thread of the process exists.
+pub unsafe fn cap_threads_unless_chosen(threads: usize) -> String {
+    const VAR: &str = "MATMUL_NUM_THREADS";
+    match std::env::var(VAR) {
+        Ok(v) if !v.is_empty() => v,
+        _ => {
+            let v = threads.max(1).to_string();
+            // SAFETY: the caller guarantees no other thread reads or writes the environment.
+            unsafe { std::env::set_var(VAR, &v) };
+            v
+        }
+    }
+}
+
 fn sgemm_mm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) {
     // Strides of slices fit in isize: a slice never exceeds isize::MAX bytes.
     let s = |x: usize| x as isize;
