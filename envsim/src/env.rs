@@ -81,6 +81,8 @@ pub struct Env {
     start_power_w: f64,
     w_coverage: f64,
     w_energy: f64,
+    /// Train on the fleet's coverage C(t) instead of C_i(t) (`reward.coverage`).
+    team_coverage: bool,
     half_width_m: f64,
     demand_scale_mbps: f64,
     radius_m: f64,
@@ -146,6 +148,7 @@ impl Env {
             start_power_w: c.uav.start_power_fraction * c.uav.p_max_w,
             w_coverage: c.reward.w_coverage,
             w_energy: c.reward.w_energy,
+            team_coverage: c.reward.coverage == uavnes_shared::config::RewardCoverage::Team,
             half_width_m: layout.half_width_m,
             demand_scale_mbps: c.observation.demand_scale_mbps,
             radius_m: c.observation.radius_m,
@@ -379,14 +382,22 @@ impl Env {
         };
         for i in 0..n {
             self.c_per_uav[i] = coverage_fraction(self.coverage.covered_per_uav[i], s);
+            info.coverage += self.c_per_uav[i];
+        }
+        for i in 0..n {
             let e = self
                 .uav_energy
                 .energy_j(self.speeds_mps[i], self.uav_power_w[i]);
-            self.rewards[i] =
-                self.w_coverage * self.c_per_uav[i] - self.w_energy * e / self.e_max_j;
-            info.coverage += self.c_per_uav[i];
+            // Eq. 19: r_i = ω1 C_i − ω2 E_i / E_max (what evaluation reports).
+            let energy_term = self.w_energy * e / self.e_max_j;
+            let r19 = self.w_coverage * self.c_per_uav[i] - energy_term;
+            info.mean_reward += r19 / n as f64;
             info.uav_energy_j += e;
-            info.mean_reward += self.rewards[i] / n as f64;
+            self.rewards[i] = if self.team_coverage {
+                self.w_coverage * info.coverage - energy_term
+            } else {
+                r19
+            };
         }
         self.covered_last.iter_mut().for_each(|c| *c = false);
         for (&j, &c) in self.links.users.iter().zip(&self.coverage.covered) {
@@ -522,7 +533,8 @@ impl Env {
     pub fn coverage(&self) -> &Coverage {
         &self.coverage
     }
-    /// r_i of the last step.
+    /// The reward each agent is trained on at the last step: eq. 19's r_i, or with
+    /// `reward.coverage = "team"` the fleet's coverage C(t) in place of C_i(t).
     pub fn rewards(&self) -> &[f64] {
         &self.rewards
     }

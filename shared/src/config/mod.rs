@@ -223,6 +223,21 @@ pub struct Reward {
     pub w_coverage: f64,
     /// ω2.
     pub w_energy: f64,
+    /// Whose coverage an agent is trained on (evaluation always reports eq. 19).
+    #[serde(default)]
+    pub coverage: RewardCoverage,
+}
+
+/// The coverage term of the reward the critics learn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardCoverage {
+    /// C_i(t), the users UAV i serves: eq. 19 as the paper writes it.
+    #[default]
+    Own,
+    /// C(t) = Σ_i C_i(t), the fleet's coverage (the objective of P1) with the agent's own
+    /// energy term: leaving a cluster a partner also covers costs the leaver nothing.
+    Team,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
