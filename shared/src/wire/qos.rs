@@ -290,27 +290,13 @@ pub fn open_control_to_learner(
     run: &RunId,
     params: &WireParams,
 ) -> Result<ControlService, WireError> {
-    let name = control_to_learner_name(run);
-    let sn = service_name(&name)?;
-    retry(
-        || {
-            node.service_builder(&sn)
-                .publish_subscribe::<ControlMsg>()
-                .max_publishers(params.max_actors + 2)
-                .max_subscribers(2)
-                .max_nodes(params.max_actors + 1 + SPARE_NODES)
-                .subscriber_max_buffer_size(CONTROL_UP_BUFFER)
-                .subscriber_max_borrowed_samples(2)
-                .history_size(0)
-                .enable_safe_overflow(false)
-                .open_or_create()
-        },
-        pubsub_transient,
-    )
-    .map_err(|source| WireError::OpenPubSub {
-        service: name,
-        source,
-    })
+    let direction = ControlDirection {
+        publishers: params.max_actors + 2,
+        subscribers: 2,
+        buffer: CONTROL_UP_BUFFER,
+        safe_overflow: false,
+    };
+    open_control(node, control_to_learner_name(run), params, direction)
 }
 
 /// `uavnes/<run>/control/to_actors`: Accept / Refuse / Shutdown from the learner, broadcast;
@@ -321,19 +307,41 @@ pub fn open_control_to_actors(
     run: &RunId,
     params: &WireParams,
 ) -> Result<ControlService, WireError> {
-    let name = control_to_actors_name(run);
+    let direction = ControlDirection {
+        publishers: 2,
+        subscribers: params.max_actors + 2,
+        buffer: CONTROL_DOWN_BUFFER,
+        safe_overflow: true,
+    };
+    open_control(node, control_to_actors_name(run), params, direction)
+}
+
+/// What tells the two control directions apart.
+struct ControlDirection {
+    publishers: usize,
+    subscribers: usize,
+    buffer: usize,
+    safe_overflow: bool,
+}
+
+fn open_control(
+    node: &Node<ipc::Service>,
+    name: String,
+    params: &WireParams,
+    d: ControlDirection,
+) -> Result<ControlService, WireError> {
     let sn = service_name(&name)?;
     retry(
         || {
             node.service_builder(&sn)
                 .publish_subscribe::<ControlMsg>()
-                .max_publishers(2)
-                .max_subscribers(params.max_actors + 2)
+                .max_publishers(d.publishers)
+                .max_subscribers(d.subscribers)
                 .max_nodes(params.max_actors + 1 + SPARE_NODES)
-                .subscriber_max_buffer_size(CONTROL_DOWN_BUFFER)
+                .subscriber_max_buffer_size(d.buffer)
                 .subscriber_max_borrowed_samples(2)
                 .history_size(0)
-                .enable_safe_overflow(true)
+                .enable_safe_overflow(d.safe_overflow)
                 .open_or_create()
         },
         pubsub_transient,
