@@ -1,10 +1,12 @@
 //! Running policies on the same evaluation episodes (common random numbers) and summarising
 //! them: coverage with its 95 % confidence interval, reward per step, UAV and system energy,
-//! and the saving against All-Cell-ON.
+//! the saving against All-Cell-ON, and how often the QoS of covered users held
+//! ([`QosContinuity`]).
 
 use crate::action::Action;
 use crate::baselines::Policy;
 use crate::env::{Env, StepInfo};
+use crate::episode_trace::{EpisodeTrace, TraceRecorder};
 use uavnes_shared::Config;
 use uavnes_shared::config::CellMode;
 use uavnes_shared::streams::{Stream, seed_of};
@@ -72,13 +74,106 @@ impl EpisodeAccumulator {
     }
 }
 
+/// Whether the QoS of covered users held over one episode.
+///
+/// A step t > 0 is *checked* when at least one user that was covered at step t − 1 (its best
+/// UAV's rate met its demand) still needs UAV service at t (its home cell is still not
+/// active). A checked step *held* when every such user is covered again at t: no user the
+/// UAVs were serving lost its service. Users whose cell became active in between are served
+/// by their cell and are not counted; a user covered again after a gap starts afresh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct QosContinuity {
+    pub held_steps: u32,
+    pub checked_steps: u32,
+}
+
+impl QosContinuity {
+    /// held / checked; NaN when no step was checked.
+    pub fn fraction(&self) -> f64 {
+        if self.checked_steps == 0 {
+            f64::NAN
+        } else {
+            f64::from(self.held_steps) / f64::from(self.checked_steps)
+        }
+    }
+}
+
+/// Counts [`QosContinuity`] from the coverage of consecutive steps.
+#[derive(Debug, Default)]
+struct QosTracker {
+    /// Sleeping-cell users of the current step, in the order of `env.coverage().covered`.
+    users: Vec<u32>,
+    was_covered: Vec<bool>,
+    now_covered: Vec<bool>,
+    counts: QosContinuity,
+}
+
+impl QosTracker {
+    fn reset(&mut self, n_users: usize) {
+        self.was_covered.clear();
+        self.was_covered.resize(n_users, false);
+        self.now_covered.clear();
+        self.now_covered.resize(n_users, false);
+        self.counts = QosContinuity::default();
+    }
+
+    fn before(&mut self, env: &Env) {
+        self.users.clear();
+        self.users.extend_from_slice(&env.links().users);
+    }
+
+    fn after(&mut self, env: &Env) {
+        let covered = &env.coverage().covered;
+        debug_assert_eq!(covered.len(), self.users.len());
+        self.now_covered.iter_mut().for_each(|c| *c = false);
+        let (mut checked, mut held) = (false, true);
+        for (&u, &c) in self.users.iter().zip(covered) {
+            let u = u as usize;
+            if self.was_covered[u] {
+                checked = true;
+                held &= c;
+            }
+            self.now_covered[u] = c;
+        }
+        std::mem::swap(&mut self.was_covered, &mut self.now_covered);
+        if checked {
+            self.counts.checked_steps += 1;
+            self.counts.held_steps += u32::from(held);
+        }
+    }
+}
+
 /// Runs one episode of `policy` on `env`; `per_step` receives every step's info.
 pub fn run_episode(
     env: &mut Env,
     policy: &mut dyn Policy,
     episode_seed: u64,
     policy_seed: u64,
-    mut per_step: impl FnMut(&StepInfo),
+    per_step: impl FnMut(&StepInfo),
+) -> EpisodeStats {
+    struct PerStep<F>(F);
+    impl<F: FnMut(&StepInfo)> StepHooks for PerStep<F> {
+        fn before(&mut self, _: &Env) {}
+        fn after(&mut self, _: &Env, info: &StepInfo) {
+            (self.0)(info)
+        }
+    }
+    run_observed(env, policy, episode_seed, policy_seed, &mut PerStep(per_step))
+}
+
+/// What the episode loop calls just before each `env.step` (the step's sleeping users and
+/// cell states are current) and just after it (its coverage is current).
+trait StepHooks {
+    fn before(&mut self, env: &Env);
+    fn after(&mut self, env: &Env, info: &StepInfo);
+}
+
+fn run_observed(
+    env: &mut Env,
+    policy: &mut dyn Policy,
+    episode_seed: u64,
+    policy_seed: u64,
+    hooks: &mut impl StepHooks,
 ) -> EpisodeStats {
     env.reset(episode_seed);
     policy.reset(env, policy_seed);
@@ -86,9 +181,10 @@ pub fn run_episode(
     let mut acc = EpisodeAccumulator::default();
     loop {
         policy.act(env, &mut actions);
+        hooks.before(env);
         let info = env.step(&actions);
         acc.add(&info);
-        per_step(&info);
+        hooks.after(env, &info);
         if info.done {
             return acc.finish();
         }
@@ -156,10 +252,15 @@ pub fn t975(df: usize) -> f64 {
 pub struct PolicyEvaluation {
     pub policy: String,
     pub episodes: Vec<EpisodeStats>,
+    /// QoS continuity of each episode, parallel to `episodes`.
+    pub qos: Vec<QosContinuity>,
     /// Mean over episodes of the fleet's mean reward at each step t (the paper's Fig. 4).
     pub reward_by_step: Vec<f64>,
     /// Mean over episodes of C(t) at each step t (steps without sleeping users left out).
     pub coverage_by_step: Vec<f64>,
+    /// The recorded episode, when one was asked for (kept out of the JSON of the table).
+    #[serde(skip)]
+    pub trace: Option<EpisodeTrace>,
 }
 
 /// The summary line of a policy.
@@ -173,6 +274,9 @@ pub struct Summary {
     pub system_energy_j: MeanCi,
     /// 1 − Σ E_system / Σ E_All-Cell-ON over the episodes.
     pub energy_saving: f64,
+    /// Σ held / Σ checked steps over the episodes ([`QosContinuity`]); NaN when none was
+    /// checked (All-Cell-ON, whose cells serve everybody).
+    pub qos_held: f64,
 }
 
 impl PolicyEvaluation {
@@ -188,6 +292,11 @@ impl PolicyEvaluation {
             uav_energy_j: MeanCi::of(&col(|e| e.uav_energy_j)),
             system_energy_j: MeanCi::of(&col(|e| e.system_energy_j)),
             energy_saving: 1.0 - system / all_on,
+            qos_held: QosContinuity {
+                held_steps: self.qos.iter().map(|q| q.held_steps).sum(),
+                checked_steps: self.qos.iter().map(|q| q.checked_steps).sum(),
+            }
+            .fraction(),
         }
     }
 }
@@ -199,6 +308,50 @@ pub fn evaluate(
     policy: &mut dyn Policy,
     episodes: u32,
     run_seed: u64,
+    on_episode: impl FnMut(u32),
+) -> PolicyEvaluation {
+    evaluate_traced(config, policy, episodes, run_seed, None, on_episode)
+}
+
+/// The evaluation's hooks: per-step sums, QoS continuity, and the trace of one episode.
+struct EvalHooks {
+    t: usize,
+    reward_sum: Vec<f64>,
+    coverage_sum: Vec<(f64, u32)>,
+    qos: QosTracker,
+    recorder: Option<TraceRecorder>,
+}
+
+impl StepHooks for EvalHooks {
+    fn before(&mut self, env: &Env) {
+        self.qos.before(env);
+        if let Some(r) = &mut self.recorder {
+            r.before(env);
+        }
+    }
+
+    fn after(&mut self, env: &Env, s: &StepInfo) {
+        self.reward_sum[self.t] += s.mean_reward;
+        if s.sleeping_users > 0 {
+            self.coverage_sum[self.t].0 += s.coverage;
+            self.coverage_sum[self.t].1 += 1;
+        }
+        self.t += 1;
+        self.qos.after(env);
+        if let Some(r) = &mut self.recorder {
+            r.after(env);
+        }
+    }
+}
+
+/// [`evaluate`], also recording evaluation episode `trace_episode` step by step for the map
+/// (only that one: the others run without the copies).
+pub fn evaluate_traced(
+    config: &Config,
+    policy: &mut dyn Policy,
+    episodes: u32,
+    run_seed: u64,
+    trace_episode: Option<u32>,
     mut on_episode: impl FnMut(u32),
 ) -> PolicyEvaluation {
     let mut c = config.clone();
@@ -207,36 +360,53 @@ pub fn evaluate(
     }
     let mut env = Env::new(&c);
     let steps = env.steps() as usize;
-    let mut reward_sum = vec![0.0; steps];
-    let mut coverage_sum = vec![(0.0, 0u32); steps];
+    let mut hooks = EvalHooks {
+        t: 0,
+        reward_sum: vec![0.0; steps],
+        coverage_sum: vec![(0.0, 0u32); steps],
+        qos: QosTracker::default(),
+        recorder: None,
+    };
     let mut out = Vec::with_capacity(episodes as usize);
+    let mut qos = Vec::with_capacity(episodes as usize);
+    let mut trace = None;
+    let name = policy.name().to_string();
     for e in 0..episodes {
-        let mut t = 0;
-        let stats = run_episode(
-            &mut env,
-            policy,
-            eval_episode_seed(run_seed, u64::from(e)),
-            eval_policy_seed(run_seed, u64::from(e)),
-            |s| {
-                reward_sum[t] += s.mean_reward;
-                if s.sleeping_users > 0 {
-                    coverage_sum[t].0 += s.coverage;
-                    coverage_sum[t].1 += 1;
-                }
-                t += 1;
-            },
-        );
+        let episode_seed = eval_episode_seed(run_seed, u64::from(e));
+        let policy_seed = eval_policy_seed(run_seed, u64::from(e));
+        hooks.t = 0;
+        hooks.qos.reset(env.dims.n_users);
+        if trace_episode == Some(e) {
+            // The recorder needs the reset episode: reset here, and again in the loop (a
+            // reset is a pure function of the seed).
+            env.reset(episode_seed);
+            hooks.recorder = Some(TraceRecorder::start(
+                &env,
+                &name,
+                e,
+                episode_seed,
+                c.layout.isd_m,
+            ));
+        }
+        let stats = run_observed(&mut env, policy, episode_seed, policy_seed, &mut hooks);
         out.push(stats);
+        qos.push(hooks.qos.counts);
+        if let Some(r) = hooks.recorder.take() {
+            trace = Some(r.finish());
+        }
         on_episode(e);
     }
     let n = f64::from(episodes.max(1));
     PolicyEvaluation {
-        policy: policy.name().to_string(),
+        policy: name,
         episodes: out,
-        reward_by_step: reward_sum.iter().map(|r| r / n).collect(),
-        coverage_by_step: coverage_sum
+        qos,
+        reward_by_step: hooks.reward_sum.iter().map(|r| r / n).collect(),
+        coverage_by_step: hooks
+            .coverage_sum
             .iter()
             .map(|(s, k)| if *k > 0 { s / f64::from(*k) } else { f64::NAN })
             .collect(),
+        trace,
     }
 }

@@ -12,6 +12,7 @@ pub mod cells;
 pub mod channel;
 pub mod energy;
 pub mod env;
+pub mod episode_trace;
 pub mod evaluation;
 pub mod layout;
 pub mod observation;

@@ -1,6 +1,7 @@
 //! The figures of a run, each written as `<stem>.png` and `<stem>.svg`: the training curve
 //! (the paper's Fig. 3), the reward per step of each policy over an evaluation episode
-//! (Fig. 4), the coverage ratio per evaluation episode (Fig. 5) and the energy per policy.
+//! (Fig. 4), the coverage ratio per evaluation episode (Fig. 5), the energy per policy, and a
+//! top-down map of one evaluation episode per policy (cells, users, UAV trajectories).
 //!
 //! Every figure is first described as data (panels of series), then one renderer draws that
 //! description on both backends, so the figures share the frame, the axes and the legend.
@@ -11,7 +12,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use uavnes_envsim::evaluation::{EpisodeStats, MeanCi, PolicyEvaluation};
+use uavnes_envsim::episode_trace::{EpisodeTrace, TraceCellState};
+use uavnes_envsim::evaluation::{EpisodeStats, MeanCi, PolicyEvaluation, QosContinuity};
 
 /// Width and height of every figure: PNG pixels, SVG user units.
 pub const FIGURE_SIZE: (u32, u32) = (1000, 600);
@@ -191,6 +193,12 @@ fn policy_from_json(p: &serde_json::Value) -> Result<PolicyEvaluation, &'static 
                 .ok()?,
         })
     };
+    let qos = |q: &serde_json::Value| -> Option<QosContinuity> {
+        Some(QosContinuity {
+            held_steps: u32::try_from(q["held_steps"].as_u64()?).ok()?,
+            checked_steps: u32::try_from(q["checked_steps"].as_u64()?).ok()?,
+        })
+    };
     Ok(PolicyEvaluation {
         policy: p["policy"]
             .as_str()
@@ -200,8 +208,13 @@ fn policy_from_json(p: &serde_json::Value) -> Result<PolicyEvaluation, &'static 
             .as_array()
             .and_then(|es| es.iter().map(episode).collect())
             .ok_or("malformed `episodes`")?,
+        qos: p["qos"]
+            .as_array()
+            .and_then(|qs| qs.iter().map(qos).collect())
+            .ok_or("malformed `qos`")?,
         reward_by_step: nums(&p["reward_by_step"]).ok_or("malformed `reward_by_step`")?,
         coverage_by_step: nums(&p["coverage_by_step"]).ok_or("malformed `coverage_by_step`")?,
+        trace: None,
     })
 }
 
@@ -716,8 +729,27 @@ fn ensure_font() -> Result<(), FigureError> {
     if ok { Ok(()) } else { Err(FigureError::Font) }
 }
 
+/// Something drawn the same way on both backends.
+trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+impl Figure for [Panel] {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw(root, self)
+    }
+}
+
 /// Draws the panels side by side into `<stem>.png` and `<stem>.svg` in `out_dir`.
 fn save(panels: &[Panel], out_dir: &Path, stem: &str) -> Result<Vec<PathBuf>, FigureError> {
+    save_figure(panels, out_dir, stem)
+}
+
+fn save_figure<F: Figure + ?Sized>(
+    figure: &F,
+    out_dir: &Path,
+    stem: &str,
+) -> Result<Vec<PathBuf>, FigureError> {
     ensure_font()?;
     std::fs::create_dir_all(out_dir).map_err(|source| FigureError::Io {
         path: out_dir.to_path_buf(),
@@ -729,16 +761,12 @@ fn save(panels: &[Panel], out_dir: &Path, stem: &str) -> Result<Vec<PathBuf>, Fi
         let path = path.to_path_buf();
         move |message| FigureError::Draw { path, message }
     };
-    draw(
-        BitMapBackend::new(&png, FIGURE_SIZE).into_drawing_area(),
-        panels,
-    )
-    .map_err(failed(&png))?;
-    draw(
-        SVGBackend::new(&svg, FIGURE_SIZE).into_drawing_area(),
-        panels,
-    )
-    .map_err(failed(&svg))?;
+    figure
+        .draw(BitMapBackend::new(&png, FIGURE_SIZE).into_drawing_area())
+        .map_err(failed(&png))?;
+    figure
+        .draw(SVGBackend::new(&svg, FIGURE_SIZE).into_drawing_area())
+        .map_err(failed(&svg))?;
     Ok(vec![png, svg])
 }
 
@@ -864,5 +892,197 @@ fn draw_series<DB: DrawingBackend>(
             }
         }
     }
+    Ok(())
+}
+
+/// The top-down map of a recorded evaluation episode: the sectors coloured by their state at
+/// the last step, the users at that step (covered by a UAV, not covered, or served by their
+/// own active cell), and each UAV's trajectory from its start (ring) to its end (dot).
+/// Writes `map_<policy>.{png,svg}`.
+pub fn map(trace: &EpisodeTrace, out_dir: &Path) -> Result<Vec<PathBuf>, FigureError> {
+    if trace.steps.is_empty() || trace.cells.is_empty() {
+        return Err(FigureError::NoData { figure: "map" });
+    }
+    let name: String = trace
+        .policy
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .collect();
+    save_figure(&MapFigure(trace), out_dir, &format!("map_{name}"))
+}
+
+struct MapFigure<'a>(&'a EpisodeTrace);
+
+fn cell_colour(s: TraceCellState) -> RGBColor {
+    match s {
+        TraceCellState::Active => RGBColor(205, 232, 205),
+        TraceCellState::Asleep => RGBColor(190, 205, 235),
+        TraceCellState::Waking => RGBColor(250, 222, 140),
+        TraceCellState::Failed => RGBColor(120, 120, 120),
+    }
+}
+
+fn cell_label(s: TraceCellState) -> &'static str {
+    match s {
+        TraceCellState::Active => "active cell",
+        TraceCellState::Asleep => "sleeping cell",
+        TraceCellState::Waking => "waking cell",
+        TraceCellState::Failed => "failed cell (outage)",
+    }
+}
+
+/// Distinct colours for the UAVs' trajectories (none of the user colours).
+const UAV_COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(230, 120, 20),
+    RGBColor(150, 80, 190),
+    RGBColor(140, 90, 60),
+    RGBColor(20, 170, 190),
+    RGBColor(220, 60, 160),
+];
+
+impl Figure for MapFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        draw_map(&root, self.0).map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
+    }
+}
+
+fn draw_map<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    t: &EpisodeTrace,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let last = t.steps.last().expect("checked non-empty");
+    let title = format!(
+        "{}: evaluation episode {}, cells and users at its last step",
+        display_name(&t.policy),
+        t.episode + 1
+    );
+    let area = root.titled(&title, (FONT, 24))?;
+    let (w, h) = area.dim_in_pixel();
+    let plot_w = f64::from(w.saturating_sub(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA).max(1));
+    let plot_h = f64::from(h.saturating_sub(2 * MARGIN + X_LABEL_AREA).max(1));
+    // One metre is as long on both axes; the room left on the right holds the legend.
+    let [x0, x1, y0, y1] = t.area_m;
+    let scale = ((x1 - x0) / (0.62 * plot_w)).max((y1 - y0) / plot_h);
+    let x_range = (x0, x0 + scale * plot_w);
+    let y_range = (y0, y0 + scale * plot_h);
+    let mut chart = ChartBuilder::on(&area)
+        .margin(MARGIN)
+        .margin_right(MARGIN_RIGHT)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
+        .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)?;
+    let number = |v: &f64| tick(*v);
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .bold_line_style(BLACK.mix(0.08))
+        .light_line_style(TRANSPARENT)
+        .x_label_formatter(&number)
+        .y_label_formatter(&number)
+        .draw()?;
+    // Sectors: a wedge of ±60° round the boresight, out to the hexagon circumradius.
+    let wedge = |c: usize| -> Vec<(f64, f64)> {
+        let cell = t.cells[c];
+        let centre = t.sites_xy_m[cell.site];
+        let mut points = vec![(centre[0], centre[1])];
+        for k in 0..=12 {
+            let a = (cell.boresight_deg - 60.0 + 10.0 * f64::from(k)).to_radians();
+            points.push((
+                centre[0] + t.cell_radius_m * a.cos(),
+                centre[1] + t.cell_radius_m * a.sin(),
+            ));
+        }
+        points
+    };
+    for state in [
+        TraceCellState::Active,
+        TraceCellState::Asleep,
+        TraceCellState::Waking,
+        TraceCellState::Failed,
+    ] {
+        let cells: Vec<usize> = (0..t.cells.len())
+            .filter(|&c| last.cells.get(c) == Some(&state))
+            .collect();
+        if cells.is_empty() {
+            continue;
+        }
+        let colour = cell_colour(state);
+        chart
+            .draw_series(
+                cells
+                    .iter()
+                    .map(|&c| Polygon::new(wedge(c), colour.filled())),
+            )?
+            .label(cell_label(state))
+            .legend(move |(x, y)| Rectangle::new([(x - 10, y - 7), (x + 10, y + 7)], colour.filled()));
+        chart.draw_series(cells.iter().map(|&c| {
+            let mut outline = wedge(c);
+            outline.push(outline[0]);
+            PathElement::new(outline, BLACK.mix(0.25).stroke_width(1))
+        }))?;
+    }
+    chart.draw_series(t.sites_xy_m.iter().map(|p| {
+        TriangleMarker::new((p[0], p[1]), 6, BLACK.filled())
+    }))?;
+    // Users at the last step.
+    let sleeping: std::collections::HashSet<u32> =
+        last.covered.iter().chain(&last.uncovered).copied().collect();
+    let served: Vec<(f64, f64)> = (0..t.users_xy_m.len() as u32)
+        .filter(|u| !sleeping.contains(u))
+        .map(|u| (t.users_xy_m[u as usize][0], t.users_xy_m[u as usize][1]))
+        .collect();
+    let users_of = |ids: &[u32]| -> Vec<(f64, f64)> {
+        ids.iter()
+            .filter_map(|&u| t.users_xy_m.get(u as usize))
+            .map(|p| (p[0], p[1]))
+            .collect()
+    };
+    let groups = [
+        (served, RGBColor(150, 150, 150), "user served by its cell"),
+        (users_of(&last.covered), RGBColor(44, 160, 44), "user covered by a UAV"),
+        (users_of(&last.uncovered), RGBColor(214, 39, 40), "user not covered"),
+    ];
+    for (points, colour, label) in groups {
+        if points.is_empty() {
+            continue;
+        }
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))?
+            .label(label)
+            .legend(move |(x, y)| Circle::new((x, y), 4, colour.filled()));
+    }
+    // Trajectories.
+    for i in 0..t.uav_start_xy_m.len() {
+        let colour = UAV_COLOURS[i % UAV_COLOURS.len()];
+        let path: Vec<(f64, f64)> = std::iter::once(t.uav_start_xy_m[i])
+            .chain(t.steps.iter().filter_map(|s| s.uav_xy_m.get(i).copied()))
+            .map(|p| (p[0], p[1]))
+            .collect();
+        let style = colour.stroke_width(2);
+        chart
+            .draw_series(std::iter::once(PathElement::new(path.clone(), style)))?
+            .label(format!("UAV {} (start ring, end dot)", i + 1))
+            .legend(move |(x, y)| PathElement::new([(x - 12, y), (x + 12, y)], style));
+        let (start, end) = (path[0], path[path.len() - 1]);
+        chart.draw_series([
+            Circle::new(start, 6, colour.stroke_width(2)),
+            Circle::new(end, 6, colour.filled()),
+        ])?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .margin(LEGEND_MARGIN)
+        .legend_area_size(LEGEND_SWATCH)
+        .label_font(LEGEND_FONT)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .draw()?;
     Ok(())
 }

@@ -11,6 +11,7 @@ pub mod evaluation_report;
 pub mod figures;
 pub mod maddpg;
 pub mod optim;
+pub mod policy_evaluation;
 pub mod rate_limiter;
 pub mod replay;
 pub mod signals;

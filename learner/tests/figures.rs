@@ -2,7 +2,7 @@
 //! same inputs give the same SVG bytes, and a malformed metrics line names its line number.
 
 use std::path::{Path, PathBuf};
-use uavnes_envsim::evaluation::{EpisodeStats, PolicyEvaluation};
+use uavnes_envsim::evaluation::{EpisodeStats, PolicyEvaluation, QosContinuity};
 use uavnes_learner::figures::{self, FIGURE_SIZE, FigureError};
 
 /// A fresh directory under the system's temp dir, unique to this process and `name`.
@@ -73,10 +73,17 @@ fn results() -> Vec<PolicyEvaluation> {
                     steps_with_sleeping_users: if e == 3 { 0 } else { 50 },
                 })
                 .collect(),
+            qos: (0..8)
+                .map(|e| QosContinuity {
+                    held_steps: 40 + e,
+                    checked_steps: 50,
+                })
+                .collect(),
             reward_by_step: (0..100)
                 .map(|t| reward + 0.3 * (t as f64 / 10.0).sin() / (1.0 + k as f64))
                 .collect(),
             coverage_by_step: vec![coverage; 100],
+            trace: None,
         })
         .collect()
 }

@@ -5,6 +5,7 @@ mod bench_cmd;
 mod config_cmd;
 mod eval_cmd;
 mod inspect_cmd;
+mod report_cmd;
 mod scale_cmd;
 mod train_cmd;
 
@@ -33,8 +34,11 @@ pub enum Command {
         #[command(subcommand)]
         what: ConfigCommand,
     },
-    /// Evaluate policies on the same episodes and print the table.
+    /// Evaluate policies on the same episodes and print the table (a trained one with
+    /// --checkpoint RUN_DIR).
     Eval(eval_cmd::EvalArgs),
+    /// Redraw every figure and rewrite eval.csv of a run from its CSV/JSON, running nothing.
+    Report(report_cmd::ReportArgs),
     /// Train MADDPG, then evaluate it against the baselines.
     Train(train_cmd::TrainArgs),
     /// One actor process of a running training (normally spawned by `train`; start one by
@@ -67,9 +71,13 @@ pub enum ConfigCommand {
     },
 }
 
-/// `--config FILE` and `--set key=value`, merged over the embedded defaults.
+/// `--preset NAME`, `--config FILE` and `--set key=value`, merged in that order over the
+/// embedded defaults.
 #[derive(Debug, Clone, Args, Default)]
 pub struct ConfigArgs {
+    /// A named overlay merged first: `paper` (the paper's 25 000 episodes and schedule).
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
     /// A TOML file merged over the embedded default scenario.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -81,6 +89,9 @@ pub struct ConfigArgs {
 impl ConfigArgs {
     pub fn load(&self) -> anyhow::Result<Config> {
         let mut b = ConfigBuilder::new();
+        if let Some(name) = &self.preset {
+            b = b.preset(name)?;
+        }
         if let Some(path) = &self.config {
             b = b.file(path)?;
         }
@@ -97,6 +108,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             what: ConfigCommand::Show { config },
         } => config_cmd::show(&config),
         Command::Eval(args) => eval_cmd::run(&args),
+        Command::Report(args) => report_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Actor(args) => actor_cmd::run(&args),
         Command::Scale(args) => scale_cmd::run(&args),

@@ -1,5 +1,6 @@
 use super::ConfigArgs;
-use crate::evaluation_report::{print_table, write_atomic, write_outputs};
+use crate::evaluation_report::write_atomic;
+use crate::policy_evaluation::{actors_of, evaluate_run};
 use crate::signals;
 use crate::supervisor::{self, Spawner};
 use crate::train::checkpoint;
@@ -12,9 +13,6 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use uavnes_actor::{ActorNets, Decentralised};
-use uavnes_envsim::baselines;
-use uavnes_envsim::evaluation::{PolicyEvaluation, evaluate};
 use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::wire::{RunId, WireParams};
@@ -112,7 +110,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     );
     let episodes = args.eval_episodes.unwrap_or(config.train.eval_episodes);
     if episodes > 0 {
-        evaluate_run(&config, &learner, episodes, seed, &run_dir)?;
+        evaluate_run(&config, &actors_of(&learner), episodes, seed, &run_dir)?;
     }
     Ok(())
 }
@@ -344,36 +342,4 @@ fn default_run_dir() -> PathBuf {
         .map(|d| d.as_secs())
         .unwrap_or(0);
     PathBuf::from(format!("runs/{secs}-{}", std::process::id()))
-}
-
-/// The trained policy and the baselines on the same evaluation episodes.
-pub fn evaluate_run(
-    config: &Config,
-    learner: &Learner,
-    episodes: u32,
-    seed: u64,
-    run_dir: &Path,
-) -> anyhow::Result<()> {
-    let mut params = Vec::new();
-    learner.maddpg.actor_params(&mut params);
-    let nets = ActorNets::from_flat(
-        &learner.actor_shape(),
-        learner.layout.dims.n_uavs,
-        &params,
-        learner.counters.weights_version,
-    )?;
-    let mut trained = Decentralised::new(nets, learner.layout.dims.obs);
-    let mut results: Vec<PolicyEvaluation> =
-        vec![evaluate(config, &mut trained, episodes, seed, |_| {})];
-    for name in baselines::BASELINES {
-        let mut p = baselines::by_name(name, config).map_err(anyhow::Error::msg)?;
-        results.push(evaluate(config, p.as_mut(), episodes, seed, |_| {}));
-    }
-    print_table(&results, config, seed);
-    write_outputs(run_dir, &results, config, seed)?;
-    println!(
-        "wrote {}/eval.csv, eval.json, metrics.csv",
-        run_dir.display()
-    );
-    Ok(())
 }

@@ -9,7 +9,9 @@ use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
-use uavnes_shared::nn::Mlp;
+use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::nn::{Mlp, MlpShape};
+use uavnes_shared::{Config, Dims};
 
 pub const FORMAT_VERSION: u32 = 1;
 pub const MODEL_FILE: &str = "checkpoint/model.safetensors";
@@ -42,6 +44,73 @@ pub enum CheckpointError {
     Version { found: u32 },
     #[error("checkpoint was made with config {found}, this run has {expected}")]
     Fingerprint { found: String, expected: String },
+    /// The config stored in state.json no longer builds (edited, or from another version).
+    #[error("{path}: its stored config is refused: {reason}")]
+    Config { path: String, reason: String },
+}
+
+/// The trained actors of a checkpoint, without the critics, optimisers or a replay: what
+/// evaluation needs.
+#[derive(Debug, Clone)]
+pub struct TrainedActors {
+    /// The run's config (from state.json); its dims and hidden sizes shape the actors.
+    pub config: Config,
+    pub run_seed: u64,
+    pub dims: Dims,
+    pub shape: MlpShape,
+    /// Every agent's actor parameters, agent after agent (as the learner publishes them).
+    pub params: Vec<f32>,
+    pub weights_version: u64,
+    pub episodes: u64,
+}
+
+/// Reads the actor networks of `run_dir`'s checkpoint; a missing, truncated or corrupt file
+/// is an error naming it.
+pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
+    let state = read_state(run_dir)?;
+    let state_path = run_dir.join(STATE_FILE).display().to_string();
+    let config = ConfigBuilder::new()
+        .text(&state_path, &state.config_toml)
+        .build()
+        .map_err(|e| CheckpointError::Config {
+            path: state_path.clone(),
+            reason: e.to_string(),
+        })?;
+    let dims = Dims::from_config(&config);
+    let shape = crate::maddpg::actor_shape(&config, dims.obs);
+    let path = run_dir.join(MODEL_FILE);
+    let p = path.display().to_string();
+    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt {
+        path: p.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
+    let sizes = &shape.sizes;
+    for i in 0..dims.n_uavs {
+        for l in 0..sizes.len() - 1 {
+            let prefix = format!("agents.{i}.actor.{l}");
+            params.extend(read_f32(
+                &st,
+                &format!("{prefix}.weight"),
+                &[sizes[l + 1], sizes[l]],
+                &p,
+            )?);
+            params.extend(read_f32(&st, &format!("{prefix}.bias"), &[sizes[l + 1]], &p)?);
+        }
+    }
+    Ok(TrainedActors {
+        config,
+        run_seed: state.run_seed,
+        dims,
+        shape,
+        params,
+        weights_version: state.counters.weights_version,
+        episodes: state.counters.episodes,
+    })
 }
 
 fn bytes(x: &[f32]) -> Vec<u8> {

@@ -6,6 +6,9 @@ use toml::{Table, Value};
 /// The default scenario, compiled into every binary.
 pub const DEFAULT_TOML: &str = include_str!("default.toml");
 
+/// Named overlays, compiled in like the defaults: `--preset NAME` merges one before any file.
+pub const PRESETS: [(&str, &str); 1] = [("paper", include_str!("presets/paper.toml"))];
+
 /// Builds a [`Config`] from the defaults and the user's changes. Only `build` can produce a
 /// `Config`, and it validates: an invalid configuration is not representable past this point.
 #[derive(Debug, Default)]
@@ -26,6 +29,20 @@ impl ConfigBuilder {
             source,
         })?;
         self.layers.push((path.display().to_string(), text));
+        Ok(self)
+    }
+
+    /// Merges a named preset ([`PRESETS`]); an unknown name is refused with the known ones.
+    pub fn preset(mut self, name: &str) -> Result<Self, ConfigError> {
+        let (_, text) = PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| ConfigError::Preset {
+                given: name.to_string(),
+                known: PRESETS.map(|(n, _)| n).join(", "),
+            })?;
+        self.layers
+            .push((format!("<preset {name}>"), (*text).to_string()));
         Ok(self)
     }
 

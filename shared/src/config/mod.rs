@@ -8,7 +8,7 @@
 mod load;
 mod validate;
 
-pub use load::{ConfigBuilder, DEFAULT_TOML};
+pub use load::{ConfigBuilder, DEFAULT_TOML, PRESETS};
 pub use validate::FieldError;
 
 use serde::{Deserialize, Serialize};
@@ -404,6 +404,8 @@ pub enum ConfigError {
     Syntax { path: String, message: String },
     #[error("bad override `{given}`: {reason}")]
     Override { given: String, reason: String },
+    #[error("unknown preset `{given}` (known: {known})")]
+    Preset { given: String, known: String },
     #[error("config does not match the schema: {0}")]
     Schema(String),
     #[error("invalid config: {}", join_errors(.0))]
