@@ -158,7 +158,13 @@ pub fn run_episode(
             (self.0)(info)
         }
     }
-    run_observed(env, policy, episode_seed, policy_seed, &mut PerStep(per_step))
+    run_observed(
+        env,
+        policy,
+        episode_seed,
+        policy_seed,
+        &mut PerStep(per_step),
+    )
 }
 
 /// What the episode loop calls just before each `env.step` (the step's sleeping users and

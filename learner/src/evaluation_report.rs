@@ -231,7 +231,9 @@ fn draw_all(
 /// Reads what [`write_outputs`] wrote into `dir` and rewrites the CSVs and every figure from
 /// it, without simulating anything. `eval.json` is required; `map.json` and `metrics.csv` are
 /// drawn when present (an evaluation-only directory has no training curve).
-pub fn regenerate(dir: &Path) -> Result<(Vec<PolicyEvaluation>, ReportMeta, Vec<PathBuf>), ReportError> {
+pub fn regenerate(
+    dir: &Path,
+) -> Result<(Vec<PolicyEvaluation>, ReportMeta, Vec<PathBuf>), ReportError> {
     let eval = dir.join(EVAL_JSON);
     if !eval.exists() {
         return Err(ReportError::Missing {
@@ -280,10 +282,7 @@ pub fn print_figures(paths: &[PathBuf]) {
         .iter()
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
     {
-        println!(
-            "figure {} (+ .svg)",
-            png.display()
-        );
+        println!("figure {} (+ .svg)", png.display());
     }
 }
 

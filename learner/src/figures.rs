@@ -906,7 +906,13 @@ pub fn map(trace: &EpisodeTrace, out_dir: &Path) -> Result<Vec<PathBuf>, FigureE
     let name: String = trace
         .policy
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     save_figure(&MapFigure(trace), out_dir, &format!("map_{name}"))
 }
@@ -961,7 +967,10 @@ fn draw_map<DB: DrawingBackend>(
     );
     let area = root.titled(&title, (FONT, 24))?;
     let (w, h) = area.dim_in_pixel();
-    let plot_w = f64::from(w.saturating_sub(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA).max(1));
+    let plot_w = f64::from(
+        w.saturating_sub(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA)
+            .max(1),
+    );
     let plot_h = f64::from(h.saturating_sub(2 * MARGIN + X_LABEL_AREA).max(1));
     // One metre is as long on both axes; the room left on the right holds the legend.
     let [x0, x1, y0, y1] = t.area_m;
@@ -1020,19 +1029,27 @@ fn draw_map<DB: DrawingBackend>(
                     .map(|&c| Polygon::new(wedge(c), colour.filled())),
             )?
             .label(cell_label(state))
-            .legend(move |(x, y)| Rectangle::new([(x - 10, y - 7), (x + 10, y + 7)], colour.filled()));
+            .legend(move |(x, y)| {
+                Rectangle::new([(x - 10, y - 7), (x + 10, y + 7)], colour.filled())
+            });
         chart.draw_series(cells.iter().map(|&c| {
             let mut outline = wedge(c);
             outline.push(outline[0]);
             PathElement::new(outline, BLACK.mix(0.25).stroke_width(1))
         }))?;
     }
-    chart.draw_series(t.sites_xy_m.iter().map(|p| {
-        TriangleMarker::new((p[0], p[1]), 6, BLACK.filled())
-    }))?;
+    chart.draw_series(
+        t.sites_xy_m
+            .iter()
+            .map(|p| TriangleMarker::new((p[0], p[1]), 6, BLACK.filled())),
+    )?;
     // Users at the last step.
-    let sleeping: std::collections::HashSet<u32> =
-        last.covered.iter().chain(&last.uncovered).copied().collect();
+    let sleeping: std::collections::HashSet<u32> = last
+        .covered
+        .iter()
+        .chain(&last.uncovered)
+        .copied()
+        .collect();
     let served: Vec<(f64, f64)> = (0..t.users_xy_m.len() as u32)
         .filter(|u| !sleeping.contains(u))
         .map(|u| (t.users_xy_m[u as usize][0], t.users_xy_m[u as usize][1]))
@@ -1045,8 +1062,16 @@ fn draw_map<DB: DrawingBackend>(
     };
     let groups = [
         (served, RGBColor(150, 150, 150), "user served by its cell"),
-        (users_of(&last.covered), RGBColor(44, 160, 44), "user covered by a UAV"),
-        (users_of(&last.uncovered), RGBColor(214, 39, 40), "user not covered"),
+        (
+            users_of(&last.covered),
+            RGBColor(44, 160, 44),
+            "user covered by a UAV",
+        ),
+        (
+            users_of(&last.uncovered),
+            RGBColor(214, 39, 40),
+            "user not covered",
+        ),
     ];
     for (points, colour, label) in groups {
         if points.is_empty() {

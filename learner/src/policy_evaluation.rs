@@ -129,8 +129,14 @@ pub fn evaluate_run(
     seed: u64,
     run_dir: &Path,
 ) -> Result<Vec<PathBuf>, PolicyEvaluationError> {
-    let results =
-        evaluate_policies(config, &all_policies(), Some(actors), episodes, seed, |_, _| {})?;
+    let results = evaluate_policies(
+        config,
+        &all_policies(),
+        Some(actors),
+        episodes,
+        seed,
+        |_, _| {},
+    )?;
     let meta = ReportMeta::of(config, seed);
     evaluation_report::print_table(&results, &meta);
     let figures = evaluation_report::write_outputs(run_dir, &results, &meta)?;

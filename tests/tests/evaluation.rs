@@ -48,10 +48,8 @@ fn unique_dir(tag: &str) -> PathBuf {
         .duration_since(UNIX_EPOCH)
         .unwrap()
         .subsec_micros();
-    let dir = std::env::temp_dir().join(format!(
-        "uavnes-eval-{tag}-{}-{n}-{t}",
-        std::process::id()
-    ));
+    let dir =
+        std::env::temp_dir().join(format!("uavnes-eval-{tag}-{}-{n}-{t}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -108,14 +106,22 @@ fn uavnes(args: &[&str]) -> Output {
 
 fn ok(args: &[&str]) -> Output {
     let o = uavnes(args);
-    assert!(o.status.success(), "uavnes {args:?} failed:\n{}", o.transcript());
+    assert!(
+        o.status.success(),
+        "uavnes {args:?} failed:\n{}",
+        o.transcript()
+    );
     o
 }
 
 /// A failure with a one-line error containing `want`.
 fn refused(args: &[&str], want: &str) {
     let o = uavnes(args);
-    assert!(!o.status.success(), "uavnes {args:?} succeeded:\n{}", o.transcript());
+    assert!(
+        !o.status.success(),
+        "uavnes {args:?} succeeded:\n{}",
+        o.transcript()
+    );
     let lines: Vec<&str> = o.stderr.lines().collect();
     assert_eq!(lines.len(), 1, "{args:?}: {}", o.transcript());
     assert!(lines[0].starts_with("uavnes: error: "), "{}", lines[0]);
@@ -205,7 +211,12 @@ fn assert_complete(dir: &Path, stdout: &str) {
         assert_eq!(v[0], 3.0, "{name}: episodes");
         for (i, x) in v.iter().enumerate() {
             let not_applicable = *name == "all-on" && matches!(i, 1 | 2 | 7);
-            assert_eq!(x.is_nan(), not_applicable, "{name}: column {} is {x}", i + 1);
+            assert_eq!(
+                x.is_nan(),
+                not_applicable,
+                "{name}: column {} is {x}",
+                i + 1
+            );
         }
         if *name != "all-on" {
             assert!((0.0..=1.0).contains(&v[1]), "{name}: coverage {}", v[1]);
@@ -217,7 +228,11 @@ fn assert_complete(dir: &Path, stdout: &str) {
         .lines()
         .position(|l| l.starts_with("policy ") && l.contains("QoS held"))
         .unwrap_or_else(|| panic!("no table header in\n{stdout}"));
-    let table: Vec<&str> = stdout.lines().skip(header + 1).take(POLICIES.len()).collect();
+    let table: Vec<&str> = stdout
+        .lines()
+        .skip(header + 1)
+        .take(POLICIES.len())
+        .collect();
     for (line, p) in table.iter().zip(POLICIES) {
         assert!(line.starts_with(p), "table row {line:?}, expected {p}");
         assert!(line.contains('%'), "{line}");
@@ -227,7 +242,12 @@ fn assert_complete(dir: &Path, stdout: &str) {
 /// The PNG signature, the IHDR size, and a full decode.
 fn check_png(path: &Path) {
     let bytes = std::fs::read(path).unwrap();
-    assert!(bytes.len() > 33, "{} is {} bytes", path.display(), bytes.len());
+    assert!(
+        bytes.len() > 33,
+        "{} is {} bytes",
+        path.display(),
+        bytes.len()
+    );
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
     assert_eq!(&bytes[12..16], b"IHDR", "{}", path.display());
     let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
@@ -251,13 +271,29 @@ fn check_svg(path: &Path) {
         Some(rest) => rest[rest.find("?>").expect("closed XML declaration") + 2..].trim(),
         None => body,
     };
-    assert!(body.starts_with("<svg"), "{}: root is not <svg>", path.display());
-    assert!(body.ends_with("</svg>"), "{}: <svg> not closed", path.display());
+    assert!(
+        body.starts_with("<svg"),
+        "{}: root is not <svg>",
+        path.display()
+    );
+    assert!(
+        body.ends_with("</svg>"),
+        "{}: <svg> not closed",
+        path.display()
+    );
     assert_eq!(body.matches("<svg").count(), 1, "{}", path.display());
-    assert!(body.contains("<text") && body.contains("<path") || body.contains("<polyline"));
+    assert!(
+        body.contains("<text") && (body.contains("<path") || body.contains("<polyline")),
+        "{}: no text or lines",
+        path.display()
+    );
     // Every `<` opens a tag that closes with `>` before the next `<`.
     for piece in body.split('<').skip(1) {
-        assert!(piece.contains('>'), "{}: unclosed tag near {piece:.40}", path.display());
+        assert!(
+            piece.contains('>'),
+            "{}: unclosed tag near {piece:.40}",
+            path.display()
+        );
     }
 }
 
@@ -288,7 +324,10 @@ fn train_ends_with_the_full_table_and_every_figure() {
             t.stdout
         );
     }
-    assert!(!t.dir.join("map_all-on.png").exists(), "no map for All-Cell-ON");
+    assert!(
+        !t.dir.join("map_all-on.png").exists(),
+        "no map for All-Cell-ON"
+    );
     let map: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(t.dir.join("map.json")).unwrap()).unwrap();
     let episodes = map["episodes"].as_array().unwrap();
@@ -383,14 +422,24 @@ fn another_scenario_is_evaluated_only_with_the_same_dimensions() {
         "--out",
         &s(&out),
     ]);
-    assert!(o.stdout.lines().any(|l| l.starts_with("maddpg ")), "{}", o.stdout);
+    assert!(
+        o.stdout.lines().any(|l| l.starts_with("maddpg ")),
+        "{}",
+        o.stdout
+    );
     let map: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("map.json")).unwrap()).unwrap();
-    assert_eq!(map["episodes"][0]["users_xy_m"].as_array().unwrap().len(), 60);
+    assert_eq!(
+        map["episodes"][0]["users_xy_m"].as_array().unwrap().len(),
+        60
+    );
     // Another fleet, another observation: refused before anything runs.
     for (name, toml) in [
         ("four_uavs.toml", format!("{TINY_TOML}[uav]\ncount = 4\n")),
-        ("more_slots.toml", format!("{TINY_TOML}[observation]\nnearest_users = 6\n")),
+        (
+            "more_slots.toml",
+            format!("{TINY_TOML}[observation]\nnearest_users = 6\n"),
+        ),
         ("larger.toml", format!("{TINY_TOML}[layout]\nrings = 2\n")),
     ] {
         let file = dir.join(name);
@@ -401,7 +450,15 @@ fn another_scenario_is_evaluated_only_with_the_same_dimensions() {
         );
     }
     refused(
-        &["eval", "--checkpoint", &run, "--set", "uav.count=2", "--episodes", "1"],
+        &[
+            "eval",
+            "--checkpoint",
+            &run,
+            "--set",
+            "uav.count=2",
+            "--episodes",
+            "1",
+        ],
         "this scenario has 2 UAVs",
     );
     std::fs::remove_dir_all(dir).unwrap();
@@ -411,7 +468,10 @@ fn another_scenario_is_evaluated_only_with_the_same_dimensions() {
 fn a_directory_without_a_sound_checkpoint_is_refused() {
     let t = trained();
     let dir = unique_dir("broken");
-    refused(&["eval", "--checkpoint", &s(&dir)], "is not a run directory");
+    refused(
+        &["eval", "--checkpoint", &s(&dir)],
+        "is not a run directory",
+    );
     refused(&["eval", "--policies", "maddpg"], "needs a trained run");
     // A copy of the run whose model file is cut in half, then one that is garbage.
     let copy = dir.join("run");
@@ -430,7 +490,10 @@ fn a_directory_without_a_sound_checkpoint_is_refused() {
     let state = copy.join("checkpoint/state.json");
     let text = std::fs::read_to_string(&state).unwrap();
     std::fs::write(&state, &text[..text.len() / 2]).unwrap();
-    refused(&["eval", "--checkpoint", &s(&copy)], "state.json is corrupt");
+    refused(
+        &["eval", "--checkpoint", &s(&copy)],
+        "state.json is corrupt",
+    );
     refused(&["report", &s(&dir)], "eval.json is missing");
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -446,12 +509,29 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
         let rest = &text[start + name.len() + 3..];
         rest[..rest.find("\n[").unwrap_or(rest.len())].to_string()
     };
-    assert!(section("train").contains("episodes = 25000"), "{}", section("train"));
+    assert!(
+        section("train").contains("episodes = 25000"),
+        "{}",
+        section("train")
+    );
     let lr = section("maddpg.lr_schedule");
-    assert!(lr.contains("at_episode = 5000") && lr.contains("step_decay"), "{lr}");
+    assert!(
+        lr.contains("at_episode = 5000") && lr.contains("step_decay"),
+        "{lr}"
+    );
     assert!(section("noise").contains("off_after_episode = 20000"));
     // --set still wins over the preset.
-    let o = ok(&["config", "show", "--preset", "paper", "--set", "train.episodes=10"]);
+    let o = ok(&[
+        "config",
+        "show",
+        "--preset",
+        "paper",
+        "--set",
+        "train.episodes=10",
+    ]);
     assert!(o.stdout.contains("episodes = 10\n"), "{}", o.stdout);
-    refused(&["config", "show", "--preset", "nope"], "unknown preset `nope` (known: paper)");
+    refused(
+        &["config", "show", "--preset", "nope"],
+        "unknown preset `nope` (known: paper)",
+    );
 }

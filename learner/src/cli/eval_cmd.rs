@@ -89,7 +89,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if let Some(a) = &actors {
         println!(
             "checkpoint {}: {} trained episodes, weights version {}",
-            args.checkpoint.as_ref().expect("actors come from it").display(),
+            args.checkpoint
+                .as_ref()
+                .expect("actors come from it")
+                .display(),
             a.episodes,
             a.weights_version
         );

@@ -99,7 +99,12 @@ pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
                 &[sizes[l + 1], sizes[l]],
                 &p,
             )?);
-            params.extend(read_f32(&st, &format!("{prefix}.bias"), &[sizes[l + 1]], &p)?);
+            params.extend(read_f32(
+                &st,
+                &format!("{prefix}.bias"),
+                &[sizes[l + 1]],
+                &p,
+            )?);
         }
     }
     Ok(TrainedActors {

@@ -34,13 +34,14 @@ impl ConfigBuilder {
 
     /// Merges a named preset ([`PRESETS`]); an unknown name is refused with the known ones.
     pub fn preset(mut self, name: &str) -> Result<Self, ConfigError> {
-        let (_, text) = PRESETS
-            .iter()
-            .find(|(n, _)| *n == name)
-            .ok_or_else(|| ConfigError::Preset {
-                given: name.to_string(),
-                known: PRESETS.map(|(n, _)| n).join(", "),
-            })?;
+        let (_, text) =
+            PRESETS
+                .iter()
+                .find(|(n, _)| *n == name)
+                .ok_or_else(|| ConfigError::Preset {
+                    given: name.to_string(),
+                    known: PRESETS.map(|(n, _)| n).join(", "),
+                })?;
         self.layers
             .push((format!("<preset {name}>"), (*text).to_string()));
         Ok(self)
