@@ -123,7 +123,11 @@ impl QosTracker {
     }
 
     fn after(&mut self, env: &Env) {
-        let covered = &env.coverage().covered;
+        self.covered(&env.coverage().covered);
+    }
+
+    /// The coverage of the users taken in `before`, in their order.
+    fn covered(&mut self, covered: &[bool]) {
         debug_assert_eq!(covered.len(), self.users.len());
         self.now_covered.iter_mut().for_each(|c| *c = false);
         let (mut checked, mut held) = (false, true);
@@ -414,5 +418,46 @@ pub fn evaluate_traced(
             .map(|(s, k)| if *k > 0 { s / f64::from(*k) } else { f64::NAN })
             .collect(),
         trace,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Steps of (sleeping-cell users, which of them are covered).
+    fn continuity(steps: &[(&[u32], &[bool])]) -> QosContinuity {
+        let mut q = QosTracker::default();
+        q.reset(4);
+        for (users, covered) in steps {
+            q.users = users.to_vec();
+            q.covered(covered);
+        }
+        q.counts
+    }
+
+    #[test]
+    fn qos_holds_while_no_covered_user_loses_service() {
+        let q = continuity(&[
+            // Nobody was covered before: not checked.
+            (&[0, 1, 2], &[true, false, true]),
+            // User 2 was covered and is not: checked, broken.
+            (&[0, 1, 2], &[true, true, false]),
+            // User 2's cell is back (it left the set); 0 and 1 still covered: held.
+            (&[0, 1], &[true, true]),
+            // User 2 sleeps again, uncovered: it starts afresh, so this step held.
+            (&[0, 1, 2], &[true, true, false]),
+            // Every previously covered user left: not checked.
+            (&[3], &[false]),
+        ]);
+        assert_eq!(
+            q,
+            QosContinuity {
+                held_steps: 2,
+                checked_steps: 3
+            }
+        );
+        assert!((q.fraction() - 2.0 / 3.0).abs() < 1e-12);
+        assert!(QosContinuity::default().fraction().is_nan());
     }
 }
