@@ -54,14 +54,17 @@ fn unknown_keys_are_refused() {
         .build()
         .unwrap_err();
     assert!(
-        matches!(e, ConfigError::Schema(ref m) if m.contains("colour")),
+        matches!(e, ConfigError::UnknownKey { ref origin, ref key } if origin == "file" && key == "uav.colour"),
         "{e}"
     );
     let e = ConfigBuilder::new()
         .text("file", "[nonsense]\nx = 1\n")
         .build()
         .unwrap_err();
-    assert!(matches!(e, ConfigError::Schema(_)), "{e}");
+    assert!(
+        matches!(e, ConfigError::UnknownKey { ref key, .. } if key == "nonsense"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -83,7 +86,23 @@ fn wrong_types_are_refused() {
         .set("uav.count=\"three\"")
         .build()
         .unwrap_err();
-    assert!(matches!(e, ConfigError::Schema(_)), "{e}");
+    assert!(
+        matches!(e, ConfigError::Override { ref reason, .. } if reason.contains("uav.count")),
+        "{e}"
+    );
+    let e = ConfigBuilder::new()
+        .text("f.toml", "[uav]\ncount = 2.5\n")
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(e, ConfigError::WrongType { ref origin, ref key, .. } if origin == "f.toml" && key == "uav.count"),
+        "{e}"
+    );
+    let e = ConfigBuilder::new()
+        .text("f.toml", "uav = 3\n")
+        .build()
+        .unwrap_err();
+    assert!(matches!(e, ConfigError::WrongType { .. }), "{e}");
 }
 
 #[test]

@@ -42,13 +42,16 @@ impl ConfigBuilder {
     }
 
     pub fn build(self) -> Result<Config, ConfigError> {
-        let mut tree: Table =
+        let defaults: Table =
             DEFAULT_TOML
                 .parse()
                 .map_err(|e: toml::de::Error| ConfigError::Syntax {
                     path: "<embedded default.toml>".into(),
                     message: one_line(&e.to_string()),
                 })?;
+        let mut tree = defaults.clone();
+        // Each step's tree, kept only to say which file or `--set` a schema error came from.
+        let mut steps: Vec<(String, Table)> = Vec::new();
         for (origin, text) in &self.layers {
             let layer: Table = text
                 .parse()
@@ -56,14 +59,28 @@ impl ConfigBuilder {
                     path: origin.clone(),
                     message: one_line(&e.to_string()),
                 })?;
+            check_layer(&defaults, &layer, origin, "", false)?;
             merge(&mut tree, layer);
+            steps.push((origin.clone(), tree.clone()));
         }
         for assignment in &self.overrides {
             apply_override(&mut tree, assignment)?;
+            steps.push((format!("--set {assignment}"), tree.clone()));
         }
-        let config: Config = Value::Table(tree)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Schema(one_line(&e.to_string())))?;
+        let config: Config = match Value::Table(tree).try_into() {
+            Ok(c) => c,
+            Err(e) => {
+                let e: toml::de::Error = e;
+                let origin = steps
+                    .into_iter()
+                    .find(|(_, t)| Value::Table(t.clone()).try_into::<Config>().is_err())
+                    .map_or_else(|| "<embedded default.toml>".to_string(), |(o, _)| o);
+                return Err(ConfigError::Schema {
+                    origin,
+                    message: one_line(&e.to_string()),
+                });
+            }
+        };
         let errors = config.validate();
         if errors.is_empty() {
             Ok(config)
@@ -73,10 +90,87 @@ impl ConfigBuilder {
     }
 }
 
+/// Tagged tables: their keys depend on `kind`, so keys the default variant lacks are left to
+/// serde (and a layer that names another `kind` replaces the table instead of merging into it).
+const OPEN_TABLES: &[&str] = &["maddpg.lr_schedule"];
+
+/// Refuses a key the defaults do not have, or a value of another type than the default's, and
+/// names the key and where it came from (serde's message has neither).
+fn check_layer(
+    defaults: &Table,
+    layer: &Table,
+    origin: &str,
+    prefix: &str,
+    open: bool,
+) -> Result<(), ConfigError> {
+    for (key, value) in layer {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        let Some(default) = defaults.get(key) else {
+            if open {
+                continue; // serde knows this variant's fields
+            }
+            return Err(ConfigError::UnknownKey {
+                origin: origin.to_string(),
+                key: path,
+            });
+        };
+        if !same_kind(default, value) {
+            return Err(ConfigError::WrongType {
+                origin: origin.to_string(),
+                key: path,
+                expected: kind_name(default),
+                found: kind_name(value),
+            });
+        }
+        if let (Value::Table(d), Value::Table(l)) = (default, value) {
+            let open = OPEN_TABLES.contains(&path.as_str());
+            // Another variant of a tagged table has other fields: serde checks those.
+            if !(open && l.get("kind").is_some_and(|k| Some(k) != d.get("kind"))) {
+                check_layer(d, l, origin, &path, open)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whether `new` may replace `old`: the same TOML type, or an integer where a float is.
+fn same_kind(old: &Value, new: &Value) -> bool {
+    matches!(
+        (old, new),
+        (Value::Float(_), Value::Integer(_) | Value::Float(_))
+            | (Value::Integer(_), Value::Integer(_))
+            | (Value::String(_), Value::String(_))
+            | (Value::Boolean(_), Value::Boolean(_))
+            | (Value::Array(_), Value::Array(_))
+            | (Value::Table(_), Value::Table(_))
+            | (Value::Datetime(_), Value::Datetime(_))
+    )
+}
+
+fn kind_name(v: &Value) -> &'static str {
+    match v {
+        Value::String(_) => "a string",
+        Value::Integer(_) => "an integer",
+        Value::Float(_) => "a number",
+        Value::Boolean(_) => "a boolean",
+        Value::Datetime(_) => "a date",
+        Value::Array(_) => "an array",
+        Value::Table(_) => "a table",
+    }
+}
+
 fn merge(base: &mut Table, layer: Table) {
     for (key, value) in layer {
         match (base.get_mut(&key), value) {
-            (Some(Value::Table(b)), Value::Table(l)) => merge(b, l),
+            (Some(Value::Table(b)), Value::Table(l))
+                if !l.get("kind").is_some_and(|k| Some(k) != b.get("kind")) =>
+            {
+                merge(b, l)
+            }
             (_, v) => {
                 base.insert(key, v);
             }
@@ -108,8 +202,15 @@ fn apply_override(tree: &mut Table, assignment: &str) -> Result<(), ConfigError>
             None => return Err(bad(&format!("unknown key `{key}`"))),
         };
     }
-    if !table.contains_key(*last) {
+    let Some(old) = table.get(*last) else {
         return Err(bad(&format!("unknown key `{path}`")));
+    };
+    if !same_kind(old, &value) {
+        return Err(bad(&format!(
+            "`{path}` must be {}, got {}",
+            kind_name(old),
+            kind_name(&value)
+        )));
     }
     table.insert((*last).to_string(), value);
     Ok(())

@@ -350,6 +350,9 @@ pub struct Train {
     pub envs_per_actor: u32,
     pub checkpoint_every_episodes: u64,
     pub eval_episodes: u32,
+    /// Non-finite updates (loss, priority or parameters) refused before the run stops with an
+    /// error: a few are a bad batch, many are a diverged run.
+    pub max_nonfinite: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -404,8 +407,17 @@ pub enum ConfigError {
     Syntax { path: String, message: String },
     #[error("bad override `{given}`: {reason}")]
     Override { given: String, reason: String },
-    #[error("config does not match the schema: {0}")]
-    Schema(String),
+    #[error("{origin}: unknown key `{key}`")]
+    UnknownKey { origin: String, key: String },
+    #[error("{origin}: `{key}` must be {expected}, got {found}")]
+    WrongType {
+        origin: String,
+        key: String,
+        expected: &'static str,
+        found: &'static str,
+    },
+    #[error("{origin} does not match the schema: {message}")]
+    Schema { origin: String, message: String },
     #[error("invalid config: {}", join_errors(.0))]
     Invalid(Vec<FieldError>),
 }

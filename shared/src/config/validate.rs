@@ -1,6 +1,6 @@
 //! One error per bad field, so a user fixes a config in one go.
 
-use super::{Config, LrSchedule, TrafficKind};
+use super::{Config, LrSchedule, OnFull, TrafficKind};
 
 /// Most UAVs an observation, a wire header and the per-UAV statistics are laid out for.
 pub const MAX_UAVS: u32 = 16;
@@ -353,6 +353,42 @@ impl Config {
             );
         }
 
+        // The limiter's no-deadlock condition (rate_limiter.rs): some insert or some sample is
+        // always allowed; with `block` the learner takes whole batches of ipc.batch_rows rows.
+        let (spi, eb) = (rl.samples_per_insert, rl.error_buffer);
+        if spi.is_finite() && eb.is_finite() && spi > 0.0 && eb >= 0.0 {
+            let batch = f64::from(m.batch_size);
+            let rows = f64::from(self.ipc.batch_rows);
+            if 2.0 * eb < spi + batch {
+                c.inconsistent(
+                    "rate_limiter.error_buffer",
+                    format!(
+                        "{eb} can deadlock: it must be at least (samples_per_insert + maddpg.batch_size) / 2 = {}",
+                        (spi + batch) / 2.0
+                    ),
+                );
+            } else if rl.on_full == OnFull::Block
+                && (2.0 * eb < rows * spi + batch || eb < (rows - 1.0) * spi)
+            {
+                c.inconsistent(
+                    "rate_limiter.error_buffer",
+                    format!(
+                        "{eb} can deadlock with on_full = \"block\" and whole batches of ipc.batch_rows = {rows}: it must be at least {}",
+                        ((rows * spi + batch) / 2.0).max((rows - 1.0) * spi)
+                    ),
+                );
+            }
+        }
+        if self.ipc.batch_rows > r.capacity {
+            c.inconsistent(
+                "ipc.batch_rows",
+                format!(
+                    "{} exceeds replay.capacity = {}",
+                    self.ipc.batch_rows, r.capacity
+                ),
+            );
+        }
+
         let tr = &self.train;
         c.at_least_one("train.episodes", tr.episodes);
         c.at_least_one("train.envs_per_actor", tr.envs_per_actor.into());
@@ -361,6 +397,7 @@ impl Config {
             tr.checkpoint_every_episodes,
         );
         c.at_least_one("train.eval_episodes", tr.eval_episodes.into());
+        c.at_least_one("train.max_nonfinite", tr.max_nonfinite);
 
         let i = &self.ipc;
         c.at_least_one("ipc.batch_rows", i.batch_rows.into());
