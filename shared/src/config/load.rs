@@ -137,12 +137,13 @@ fn check_layer(
     Ok(())
 }
 
-/// Whether `new` may replace `old`: the same TOML type, or an integer where a float is.
+/// Whether `new` may replace `old`: the same TOML type, or an integer where a float is. Every
+/// integer of the config is a count or a size, so a negative one is refused here, by name.
 fn same_kind(old: &Value, new: &Value) -> bool {
     matches!(
         (old, new),
         (Value::Float(_), Value::Integer(_) | Value::Float(_))
-            | (Value::Integer(_), Value::Integer(_))
+            | (Value::Integer(_), Value::Integer(0..))
             | (Value::String(_), Value::String(_))
             | (Value::Boolean(_), Value::Boolean(_))
             | (Value::Array(_), Value::Array(_))
@@ -154,7 +155,8 @@ fn same_kind(old: &Value, new: &Value) -> bool {
 fn kind_name(v: &Value) -> &'static str {
     match v {
         Value::String(_) => "a string",
-        Value::Integer(_) => "an integer",
+        Value::Integer(..0) => "a negative integer",
+        Value::Integer(_) => "a non-negative integer",
         Value::Float(_) => "a number",
         Value::Boolean(_) => "a boolean",
         Value::Datetime(_) => "a date",

@@ -23,7 +23,10 @@ use super::qos::{
     open_transitions_events, space_name, transitions_name,
 };
 use super::time::monotonic_ns;
-use super::types::{EpisodeRecord, EpisodeStats, FORMAT_VERSION, HeaderError, TransitionHeader};
+use super::types::{
+    BatchExpectation, EpisodeRecord, EpisodeStats, FORMAT_VERSION, TransitionHeader,
+    validate_batch,
+};
 use super::{PeerEvents, Recv, RunId, WireParams, drain_listener};
 
 /// Counters of one [`TransitionPublisher`].
@@ -366,6 +369,7 @@ impl TransitionPublisher {
         rows: usize,
         policy_version: u64,
         episodes: &[EpisodeRecord],
+        tamper: impl FnOnce(&mut TransitionHeader),
     ) -> Result<SendOutcome, WireError> {
         // Watch whoever subscribes now (a restarted learner replaces a dead one).
         self.refresh_peers();
@@ -387,6 +391,7 @@ impl TransitionPublisher {
             ..TransitionHeader::default()
         };
         let episodes_sent = h.set_episodes(episodes);
+        tamper(h);
         let receivers = sample.send().map_err(|source| WireError::Send {
             service: self.name.clone(),
             source,
@@ -523,7 +528,18 @@ impl TransitionBatch<'_> {
         episodes: &[EpisodeRecord],
     ) -> Result<SendOutcome, WireError> {
         self.publisher
-            .send_sample(self.sample, self.rows, policy_version, episodes)
+            .send_sample(self.sample, self.rows, policy_version, episodes, |_| {})
+    }
+
+    /// [`Self::send`] with `tamper` applied to the filled-in header: how the bad-input tests'
+    /// rogue publisher sends the malformed batches a broken or hostile process could.
+    pub fn send_tampered(
+        self,
+        policy_version: u64,
+        tamper: impl FnOnce(&mut TransitionHeader),
+    ) -> Result<SendOutcome, WireError> {
+        self.publisher
+            .send_sample(self.sample, self.rows, policy_version, &[], tamper)
     }
 }
 
@@ -711,25 +727,23 @@ impl TransitionSubscriber {
         let h: TransitionHeader = *sample.user_header();
         let payload: &[f32] = sample.payload();
         let mut c = self.c.get();
-        let checked = h
-            .validate(self.fingerprint, self.row_len, payload.len())
-            .and({
-                if h.actor_id == self.actor_id {
-                    Ok(())
-                } else {
-                    Err(HeaderError::WrongActor {
-                        got: h.actor_id,
-                        expected: self.actor_id,
-                    })
-                }
-            });
-        if let Err(e) = checked {
-            c.rejected += 1;
-            self.c.set(c);
-            drop(sample);
-            self.space_freed()?;
-            return Ok(Recv::Rejected(e));
-        }
+        let expect = BatchExpectation {
+            fingerprint: self.fingerprint,
+            row_len: self.row_len,
+            actor_id: self.actor_id,
+        };
+        let rows = match validate_batch(&h, &expect, payload.len()) {
+            Ok(rows) => rows,
+            Err(e) => {
+                c.rejected += 1;
+                self.c.set(c);
+                drop(sample);
+                self.space_freed()?;
+                return Ok(Recv::Rejected(e));
+            }
+        };
+        // Only the validated extent is handed on.
+        let payload = &payload[..rows * self.row_len];
         let origin = sample.origin().value();
         if self.origin.get() != Some(origin) {
             if self.origin.get().is_some() {

@@ -58,6 +58,88 @@ pub enum HeaderError {
     EpisodeCount { got: u32, max: usize },
 }
 
+/// A rejected batch's cause, for the per-cause counters of [`LearnerStats`] and `inspect`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum RejectCause {
+    FormatVersion,
+    Fingerprint,
+    ActorId,
+    RowLen,
+    PayloadLen,
+    Episodes,
+    Other,
+}
+
+impl RejectCause {
+    pub const ALL: [RejectCause; REJECT_CAUSES] = [
+        RejectCause::FormatVersion,
+        RejectCause::Fingerprint,
+        RejectCause::ActorId,
+        RejectCause::RowLen,
+        RejectCause::PayloadLen,
+        RejectCause::Episodes,
+        RejectCause::Other,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectCause::FormatVersion => "format_version",
+            RejectCause::Fingerprint => "fingerprint",
+            RejectCause::ActorId => "actor_id",
+            RejectCause::RowLen => "row_len",
+            RejectCause::PayloadLen => "payload_len",
+            RejectCause::Episodes => "episodes",
+            RejectCause::Other => "other",
+        }
+    }
+}
+
+/// Number of [`RejectCause`]s.
+pub const REJECT_CAUSES: usize = 7;
+
+impl HeaderError {
+    pub fn cause(&self) -> RejectCause {
+        match self {
+            HeaderError::FormatVersion { .. } => RejectCause::FormatVersion,
+            HeaderError::Fingerprint { .. } => RejectCause::Fingerprint,
+            HeaderError::ActorId { .. } | HeaderError::WrongActor { .. } => RejectCause::ActorId,
+            HeaderError::RowLen { .. } => RejectCause::RowLen,
+            HeaderError::PayloadLen { .. } => RejectCause::PayloadLen,
+            HeaderError::NonFinite { .. } | HeaderError::EpisodeCount { .. } => {
+                RejectCause::Episodes
+            }
+            _ => RejectCause::Other,
+        }
+    }
+}
+
+/// What the learner expects of every batch on one actor's `transitions/<id>` service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BatchExpectation {
+    pub fingerprint: u64,
+    pub row_len: usize,
+    pub actor_id: u32,
+}
+
+/// The learner's one admission check of a transition batch, before any payload value is read:
+/// `Ok(rows)` exactly when the header belongs to this run, this actor and this row layout, and
+/// `rows x row_len` is the payload's length, so `rows` rows can be read from it and no more.
+pub fn validate_batch(
+    header: &TransitionHeader,
+    expect: &BatchExpectation,
+    payload_len: usize,
+) -> Result<usize, HeaderError> {
+    header.validate(expect.fingerprint, expect.row_len, payload_len)?;
+    if header.actor_id != expect.actor_id {
+        return Err(HeaderError::WrongActor {
+            got: header.actor_id,
+            expected: expect.actor_id,
+        });
+    }
+    Ok(header.rows as usize)
+}
+
 fn check_version(got: u32) -> Result<(), HeaderError> {
     if got == FORMAT_VERSION {
         Ok(())
@@ -599,6 +681,12 @@ pub struct LearnerStats {
     pub rows_received: u64,
     pub rows_dropped: u64,
     pub batches_rejected: u64,
+    /// `batches_rejected` by [`RejectCause`] (indexed by `cause as usize`).
+    pub batches_rejected_by_cause: [u64; REJECT_CAUSES],
+    /// Rows with a NaN or infinite value, dropped at ingest.
+    pub rows_nonfinite: u64,
+    /// Updates refused for a non-finite loss, priority or parameter.
+    pub updates_refused: u64,
     pub replay_size: u64,
     /// Measured sampled rows per inserted row.
     pub samples_per_insert: f64,
@@ -668,7 +756,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ControlMsg>(), 56);
         assert_eq!(
             core::mem::size_of::<LearnerStats>(),
-            136 + 8 * 8 * MAX_ACTORS + 4 * MAX_ACTORS
+            136 + 8 * (REJECT_CAUSES + 2) + 8 * 8 * MAX_ACTORS + 4 * MAX_ACTORS
         );
     }
 
