@@ -61,6 +61,17 @@ impl Adam {
     }
 
     /// For schedules ([`lr_at`]); the moments are kept, as is usual for a decayed Adam.
+    /// Becomes a copy of `other`, reusing this one's buffers (a per-update snapshot).
+    pub fn copy_from(&mut self, other: &Adam) {
+        self.lr = other.lr;
+        self.beta1 = other.beta1;
+        self.beta2 = other.beta2;
+        self.eps = other.eps;
+        self.t = other.t;
+        self.m.clone_from(&other.m);
+        self.v.clone_from(&other.v);
+    }
+
     pub fn set_lr(&mut self, lr: f32) {
         self.lr = lr;
     }

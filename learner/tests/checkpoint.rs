@@ -117,7 +117,7 @@ fn checkpoint_of_another_config_is_refused() {
     let mut l = Learner::new(c, 1, dir.clone()).unwrap();
     let e = checkpoint::load(&dir, &mut l).unwrap_err();
     assert!(
-        matches!(e, checkpoint::CheckpointError::Corrupt { .. }),
+        matches!(e, checkpoint::CheckpointError::Model { .. }),
         "{e}"
     );
     std::fs::remove_dir_all(&dir).unwrap();

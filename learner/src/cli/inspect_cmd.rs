@@ -140,6 +140,12 @@ fn snapshot_json(prev: &LearnerStats, cur: &LearnerStats, run: &RunId) -> serde_
         "rows_per_s": r.per_s(prev.rows_received, cur.rows_received),
         "rows_dropped": cur.rows_dropped,
         "batches_rejected": cur.batches_rejected,
+        "batches_rejected_by_cause": wire::RejectCause::ALL
+            .iter()
+            .map(|c| (c.name().to_string(), cur.batches_rejected_by_cause[*c as usize].into()))
+            .collect::<serde_json::Map<String, serde_json::Value>>(),
+        "rows_nonfinite": cur.rows_nonfinite,
+        "updates_refused": cur.updates_refused,
         "samples_per_insert": cur.samples_per_insert,
         "replay_size": cur.replay_size,
         "replay_capacity": cur.replay_capacity,

@@ -113,7 +113,10 @@ pub fn main_entry() -> ExitCode {
     // iceoryx2 reports recoverable conditions (stale nodes it cleans up, a port that went
     // away) as warnings on stderr; we handle them. IOX2_LOG_LEVEL overrides.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(&e),
+    };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -121,6 +124,34 @@ pub fn main_entry() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Help and version as clap prints them; a command-line error as one line (clap's own message
+/// has a tip and the usage on further lines) with clap's exit status 2.
+fn usage_error(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        e.exit();
+    }
+    let text = e.to_string();
+    let first = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty())
+        .unwrap_or("bad command line");
+    let first = first.strip_prefix("error: ").unwrap_or(first);
+    let usage = text
+        .lines()
+        .map(str::trim)
+        .find_map(|l| l.strip_prefix("Usage: "))
+        .map_or_else(|| " (try --help)".to_string(), |u| format!(" (usage: {u})"));
+    eprintln!("uavnes: error: {first}{usage}");
+    ExitCode::from(2)
 }
 
 /// The error chain as one line, without repeating a cause its context already quotes.

@@ -16,7 +16,6 @@ use uavnes_actor::{ActorNets, Decentralised};
 use uavnes_envsim::baselines;
 use uavnes_envsim::evaluation::{PolicyEvaluation, evaluate};
 use uavnes_shared::Config;
-use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::wire::{RunId, WireParams};
 
 #[derive(Debug, Args)]
@@ -59,17 +58,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     };
     let (config, run_dir, seed, resume) = match &args.resume {
         Some(dir) => {
-            let state = checkpoint::read_state(dir)?;
             anyhow::ensure!(
                 args.config.config.is_none() && args.config.set.is_empty(),
                 "--resume uses the run's own config; --config / --set are not allowed with it"
             );
-            let c = ConfigBuilder::new()
-                .text(
-                    &dir.join(checkpoint::STATE_FILE).display().to_string(),
-                    &state.config_toml,
-                )
-                .build()?;
+            let (state, c) = checkpoint::read_run(dir)?;
             (c, dir.clone(), state.run_seed, true)
         }
         None => {
@@ -84,12 +77,21 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             (c, dir, args.seed, false)
         }
     };
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    write_atomic(&run_dir.join("config.toml"), config.to_toml().as_bytes())?;
+    anyhow::ensure!(
+        args.in_process || args.actors <= config.ipc.max_actors,
+        "--actors {} exceeds ipc.max_actors = {}",
+        args.actors,
+        config.ipc.max_actors
+    );
     let target = args.episodes.unwrap_or(config.train.episodes);
     let mut learner = Learner::new(config.clone(), seed, run_dir.clone())?;
+    // Everything that can refuse the run comes before the first write to the run directory.
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;
+    }
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    write_atomic(&run_dir.join("config.toml"), config.to_toml().as_bytes())?;
+    if resume {
         println!(
             "resuming {} at episode {}, update {}",
             run_dir.display(),
@@ -184,6 +186,8 @@ fn learner_view(l: &Learner) -> LearnerView {
         samples_per_insert: l.limiter.samples_per_insert_observed(),
         insert_blocked: l.limiter.insert_blocked(),
         sample_blocked: l.limiter.sample_blocked(),
+        rows_nonfinite: l.counters.rows_nonfinite,
+        updates_refused: l.counters.updates_refused,
     }
 }
 
@@ -307,6 +311,8 @@ fn write_summary(run_dir: &Path, s: &IpcSummary, learner: &Learner) -> anyhow::R
         "learner": {
             "rows_received": learner.counters.rows_received,
             "rows_dropped": learner.counters.rows_dropped,
+            "rows_nonfinite": learner.counters.rows_nonfinite,
+            "updates_refused": learner.counters.updates_refused,
             "updates": learner.counters.updates,
             "episodes": learner.counters.episodes,
             "weights_version": learner.counters.weights_version,

@@ -9,6 +9,8 @@ use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
+use uavnes_shared::Config;
+use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::nn::Mlp;
 
 pub const FORMAT_VERSION: u32 = 1;
@@ -27,8 +29,11 @@ pub struct State {
     pub critic_lr: f64,
 }
 
+/// Why a checkpoint cannot be resumed: one variant per problem, each naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    #[error("{0} does not exist")]
+    NoDir(String),
     #[error("{0} is not a run directory (no {STATE_FILE})")]
     NotARun(String),
     #[error("cannot read {path}: {source}")]
@@ -36,12 +41,37 @@ pub enum CheckpointError {
         path: String,
         source: std::io::Error,
     },
-    #[error("{path} is corrupt: {reason}")]
-    Corrupt { path: String, reason: String },
-    #[error("checkpoint format version {found}, this build reads {FORMAT_VERSION}")]
-    Version { found: u32 },
-    #[error("checkpoint was made with config {found}, this run has {expected}")]
-    Fingerprint { found: String, expected: String },
+    #[error("{path} is not a valid checkpoint state: {reason}")]
+    State { path: String, reason: String },
+    #[error("{path}: checkpoint format version {found}, this build reads {FORMAT_VERSION}")]
+    Version { path: String, found: u32 },
+    #[error("{path}: the stored config is refused: {reason}")]
+    Config { path: String, reason: String },
+    #[error("{path}: checkpoint was made with config {found}, this run has {expected}")]
+    Fingerprint {
+        path: String,
+        found: String,
+        expected: String,
+    },
+    #[error("{path} is not a readable safetensors file (truncated or corrupt): {reason}")]
+    Model { path: String, reason: String },
+    #[error("{path}: tensor {name} is missing")]
+    MissingTensor { path: String, name: String },
+    #[error("{path}: tensor {name} is {found}, expected F32 {expected:?}")]
+    TensorShape {
+        path: String,
+        name: String,
+        expected: Vec<usize>,
+        found: String,
+    },
+    #[error("{path}: tensor {name} holds a non-finite value")]
+    NonFinite { path: String, name: String },
+    #[error("{path}: state has {found} agents, the config has {expected}")]
+    AgentCount {
+        path: String,
+        found: usize,
+        expected: usize,
+    },
 }
 
 fn bytes(x: &[f32]) -> Vec<u8> {
@@ -126,24 +156,57 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
 
 /// Reads a run's state (config, counters) without the tensors.
 pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
+    if !run_dir.is_dir() {
+        return Err(CheckpointError::NoDir(run_dir.display().to_string()));
+    }
     let path = run_dir.join(STATE_FILE);
     if !path.exists() {
         return Err(CheckpointError::NotARun(run_dir.display().to_string()));
     }
+    let p = path.display().to_string();
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
-        path: path.display().to_string(),
+        path: p.clone(),
         source,
     })?;
-    let state: State = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })?;
-    if state.format_version != FORMAT_VERSION {
+    // The version first, so a state of another format says so rather than "missing field".
+    let version = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format_version")?.as_u64());
+    if let Some(found) = version
+        && found != u64::from(FORMAT_VERSION)
+    {
         return Err(CheckpointError::Version {
-            found: state.format_version,
+            path: p,
+            found: u32::try_from(found).unwrap_or(u32::MAX),
         });
     }
-    Ok(state)
+    serde_json::from_str(&text).map_err(|e| CheckpointError::State {
+        path: p,
+        reason: e.to_string(),
+    })
+}
+
+/// The state and the config it stores, built (validated) and checked against its fingerprint:
+/// what `train --resume` runs with.
+pub fn read_run(run_dir: &Path) -> Result<(State, Config), CheckpointError> {
+    let state = read_state(run_dir)?;
+    let path = run_dir.join(STATE_FILE).display().to_string();
+    let config = ConfigBuilder::new()
+        .text(&path, &state.config_toml)
+        .build()
+        .map_err(|e| CheckpointError::Config {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+    let expected = format!("{:016x}", config.fingerprint());
+    if state.config_fingerprint != expected {
+        return Err(CheckpointError::Fingerprint {
+            path,
+            found: state.config_fingerprint,
+            expected,
+        });
+    }
+    Ok((state, config))
 }
 
 fn load_net(
@@ -173,24 +236,32 @@ fn read_f32(
     shape: &[usize],
     path: &str,
 ) -> Result<Vec<f32>, CheckpointError> {
-    let corrupt = |reason: String| CheckpointError::Corrupt {
-        path: path.to_string(),
-        reason,
-    };
     let t = st
         .tensor(name)
-        .map_err(|e| corrupt(format!("{name}: {e}")))?;
-    if t.dtype() != Dtype::F32 || t.shape() != shape {
-        return Err(corrupt(format!(
-            "{name}: expected f32 {shape:?}, found {:?} {:?}",
-            t.dtype(),
-            t.shape()
-        )));
+        .map_err(|_| CheckpointError::MissingTensor {
+            path: path.to_string(),
+            name: name.to_string(),
+        })?;
+    if t.dtype() != Dtype::F32 || t.shape() != shape || t.data().len() != 4 * shape.iter().product::<usize>() {
+        return Err(CheckpointError::TensorShape {
+            path: path.to_string(),
+            name: name.to_string(),
+            expected: shape.to_vec(),
+            found: format!("{:?} {:?}", t.dtype(), t.shape()),
+        });
     }
-    Ok(t.data()
+    let values: Vec<f32> = t
+        .data()
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect())
+        .collect();
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(CheckpointError::NonFinite {
+            path: path.to_string(),
+            name: name.to_string(),
+        });
+    }
+    Ok(values)
 }
 
 /// Loads the tensors and counters of `run_dir` into `learner` (same config fingerprint).
@@ -199,6 +270,7 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
     let expected = format!("{:016x}", learner.config.fingerprint());
     if state.config_fingerprint != expected {
         return Err(CheckpointError::Fingerprint {
+            path: run_dir.join(STATE_FILE).display().to_string(),
             found: state.config_fingerprint,
             expected,
         });
@@ -209,14 +281,15 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
         path: p.clone(),
         source,
     })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt {
+    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Model {
         path: p.clone(),
         reason: e.to_string(),
     })?;
     if state.adam_steps.len() != learner.maddpg.agents.len() {
-        return Err(CheckpointError::Corrupt {
-            path: p,
-            reason: "agent count".into(),
+        return Err(CheckpointError::AgentCount {
+            path: run_dir.join(STATE_FILE).display().to_string(),
+            found: state.adam_steps.len(),
+            expected: learner.maddpg.agents.len(),
         });
     }
     for (i, a) in learner.maddpg.agents.iter_mut().enumerate() {

@@ -109,6 +109,8 @@ pub struct LearnerView {
     pub samples_per_insert: f64,
     pub insert_blocked: Duration,
     pub sample_blocked: Duration,
+    pub rows_nonfinite: u64,
+    pub updates_refused: u64,
 }
 
 /// What the transport shows the progress bar.
@@ -269,6 +271,7 @@ pub struct IpcTransport {
     failed_before_join: Option<String>,
     weights_version: u64,
     batches_rejected: u64,
+    rejected_by_cause: [u64; wire::REJECT_CAUSES],
     shm_estimate: u64,
     n_params: usize,
 }
@@ -328,6 +331,7 @@ impl IpcTransport {
             failed_before_join: None,
             weights_version: 0,
             batches_rejected: 0,
+            rejected_by_cause: [0; wire::REJECT_CAUSES],
             shm_estimate: supervisor::shm_estimate(&params, opts.n_params, params.max_actors),
             n_params: opts.n_params,
             params,
@@ -904,6 +908,9 @@ impl IpcTransport {
             rows_received: lv.rows_received,
             rows_dropped: lv.rows_dropped,
             batches_rejected: self.batches_rejected,
+            batches_rejected_by_cause: self.rejected_by_cause,
+            rows_nonfinite: lv.rows_nonfinite,
+            updates_refused: lv.updates_refused,
             replay_size: lv.replay_size,
             samples_per_insert: lv.samples_per_insert,
             rate_limiter_blocked_ns: lv.insert_blocked.as_nanos() as u64,
@@ -1012,6 +1019,7 @@ impl IpcTransport {
         }
         for (i, e) in rejected {
             self.batches_rejected += 1;
+            self.rejected_by_cause[e.cause() as usize] += 1;
             if self.batches_rejected <= 10 {
                 self.say(format!("rejected a batch of actor {i}: {e}"));
             }

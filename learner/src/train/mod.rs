@@ -2,6 +2,7 @@
 //! MADDPG, publish weights, log episodes, checkpoint.
 
 pub mod checkpoint;
+pub mod health;
 pub mod in_process;
 pub mod ipc;
 pub mod metrics;
@@ -33,6 +34,12 @@ pub struct Counters {
     pub rows_dropped: u64,
     pub weights_version: u64,
     pub wall_s: f64,
+    /// Rows from actors with a NaN or infinite value, dropped at ingest.
+    #[serde(default)]
+    pub rows_nonfinite: u64,
+    /// Updates refused for a non-finite batch, loss, priority or parameter.
+    #[serde(default)]
+    pub updates_refused: u64,
 }
 
 pub struct Learner {
@@ -45,6 +52,7 @@ pub struct Learner {
     pub counters: Counters,
     pub run_dir: PathBuf,
     sample_rng: StreamRng,
+    health: health::Health,
     batch: SampleBatch,
     priorities: Vec<f64>,
     params: Vec<f32>,
@@ -61,6 +69,7 @@ impl Learner {
         Ok(Learner {
             batch: SampleBatch::with_capacity(b, layout.len),
             sample_rng: rng(run_seed, Stream::Replay, 0),
+            health: health::Health::new(config.train.max_nonfinite),
             config,
             run_seed,
             layout,
@@ -137,8 +146,11 @@ impl Learner {
                 let counters = &mut self.counters;
                 let finished = &mut totals.pending;
                 let got = transport.receive(timeout, max_batches, &mut |meta, rows| {
-                    let n = rows.len() / replay.row_len();
-                    counters.rows_received += n as u64;
+                    let row_len = replay.row_len();
+                    let bad = health::nonfinite_rows(rows, row_len);
+                    counters.rows_received += (rows.len() / row_len) as u64;
+                    counters.rows_nonfinite += bad as u64;
+                    let n = rows.len() / row_len - bad;
                     let admit = match on_full {
                         // A batch may exceed the announced size by a remainder: admit it whole.
                         OnFull::Block => {
@@ -147,9 +159,13 @@ impl Learner {
                         }
                         OnFull::Drop => limiter.try_insert(n),
                     };
-                    if admit {
+                    if admit && bad == 0 {
                         // The learner's one copy: transport memory → replay ring.
                         let _ = replay.insert(rows);
+                    } else if admit {
+                        health::for_each_finite_run(rows, row_len, |run| {
+                            let _ = replay.insert(run);
+                        });
                     } else {
                         limiter.record_dropped(n);
                         counters.rows_dropped += n as u64;
@@ -163,16 +179,18 @@ impl Learner {
             if self.limiter.can_sample(b) {
                 let t0 = Instant::now();
                 let stats = self.update_once()?;
-                totals.add_update(&stats);
                 if !can_insert {
                     self.limiter.record_insert_blocked(t0.elapsed());
                 }
-                if self
-                    .counters
-                    .updates
-                    .is_multiple_of(u64::from(self.config.maddpg.updates_per_publish))
-                {
-                    self.publish(transport)?;
+                if let Some(stats) = stats {
+                    totals.add_update(&stats);
+                    if self
+                        .counters
+                        .updates
+                        .is_multiple_of(u64::from(self.config.maddpg.updates_per_publish))
+                    {
+                        self.publish(transport)?;
+                    }
                 }
             }
             // Episodes finished: log, schedule, checkpoint.
@@ -236,18 +254,28 @@ impl Learner {
         Ok(())
     }
 
-    fn update_once(&mut self) -> anyhow::Result<UpdateStats> {
+    /// One guarded update (see [`health`]): `None` when it was refused.
+    pub fn update_once(&mut self) -> anyhow::Result<Option<UpdateStats>> {
         let b = self.config.maddpg.batch_size as usize;
         let progress = self.counters.episodes as f64 / self.config.train.episodes.max(1) as f64;
         let beta = self.replay.beta_at(progress);
         self.replay
             .sample(b, beta, &mut self.sample_rng, &mut self.batch)?;
         self.limiter.sample(b);
-        let stats = self.maddpg.update(&self.batch, &mut self.priorities)?;
+        let outcome = self.health.update(
+            &mut self.maddpg,
+            &self.batch,
+            &mut self.priorities,
+            self.counters.episodes,
+            &mut self.counters.updates_refused,
+        )?;
+        let Ok(stats) = outcome else {
+            return Ok(None);
+        };
         self.replay
             .update_priorities(&self.batch.keys, &self.priorities)?;
         self.counters.updates += 1;
-        Ok(stats)
+        Ok(Some(stats))
     }
 
     pub fn checkpoint(&self) -> anyhow::Result<()> {
