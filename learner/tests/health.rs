@@ -144,11 +144,22 @@ fn the_max_nonfinite_th_refusal_stops_with_an_error_naming_the_update() {
     let e = l.update_once().unwrap_err();
     let he = e.downcast_ref::<HealthError>().expect("a HealthError");
     assert!(
-        matches!(he, HealthError::TooManyNonFinite { count: 3, max: 3, update: 0, .. }),
+        matches!(
+            he,
+            HealthError::TooManyNonFinite {
+                count: 3,
+                max: 3,
+                update: 0,
+                ..
+            }
+        ),
         "{he}"
     );
     let msg = he.to_string();
-    assert!(msg.contains("train.max_nonfinite = 3") && msg.contains("update 0"), "{msg}");
+    assert!(
+        msg.contains("train.max_nonfinite = 3") && msg.contains("update 0"),
+        "{msg}"
+    );
     assert!(msg.contains("critic loss of agent 0"), "{msg}");
 }
 

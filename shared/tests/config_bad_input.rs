@@ -206,22 +206,48 @@ fn out_of_range_and_inconsistent_values_name_the_field() {
         // batch larger than what the replay holds before sampling starts
         (&["maddpg.batch_size=100000"], "maddpg.batch_size"),
         (
-            &["replay.capacity=1000", "rate_limiter.min_size_to_sample=2000"],
+            &[
+                "replay.capacity=1000",
+                "rate_limiter.min_size_to_sample=2000",
+            ],
             "rate_limiter.min_size_to_sample",
         ),
-        (&["replay.capacity=32", "ipc.batch_rows=64", "rate_limiter.min_size_to_sample=32", "maddpg.batch_size=32"], "ipc.batch_rows"),
-        (&["ipc.batch_rows=1", "train.envs_per_actor=2"], "ipc.batch_rows"),
+        (
+            &[
+                "replay.capacity=32",
+                "ipc.batch_rows=64",
+                "rate_limiter.min_size_to_sample=32",
+                "maddpg.batch_size=32",
+            ],
+            "ipc.batch_rows",
+        ),
+        (
+            &["ipc.batch_rows=1", "train.envs_per_actor=2"],
+            "ipc.batch_rows",
+        ),
         (&["ipc.max_actors=17"], "ipc.max_actors"),
-        (&["ipc.peer_timeout_ms=100", "ipc.heartbeat_ms=200"], "ipc.peer_timeout_ms"),
+        (
+            &["ipc.peer_timeout_ms=100", "ipc.heartbeat_ms=200"],
+            "ipc.peer_timeout_ms",
+        ),
         // the rate limiter could deadlock: no insert and no sample allowed at some diff
-        (&["rate_limiter.error_buffer=10"], "rate_limiter.error_buffer"),
+        (
+            &["rate_limiter.error_buffer=10"],
+            "rate_limiter.error_buffer",
+        ),
         // with block, whole batches of 64 rows x 32 samples per insert never fit
         (
-            &["rate_limiter.error_buffer=1000", "rate_limiter.on_full=\"block\""],
+            &[
+                "rate_limiter.error_buffer=1000",
+                "rate_limiter.on_full=\"block\"",
+            ],
             "rate_limiter.error_buffer",
         ),
         (&["train.max_nonfinite=0"], "train.max_nonfinite"),
-        (&["traffic.surge_factor_min=5", "traffic.surge_factor_max=2"], "traffic.surge_factor_max"),
+        (
+            &["traffic.surge_factor_min=5", "traffic.surge_factor_max=2"],
+            "traffic.surge_factor_max",
+        ),
         (&["layout.boresights_deg=[]"], "layout.boresights_deg"),
     ];
     for (sets, field) in cases {

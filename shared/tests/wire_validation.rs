@@ -82,7 +82,9 @@ fn each_malformed_header_is_refused_with_its_cause() {
     };
     assert_eq!(cause(&h, n), RejectCause::Episodes);
     // Every error is one line.
-    let e = validate_batch(&good(9), &expect(), n).unwrap_err().to_string();
+    let e = validate_batch(&good(9), &expect(), n)
+        .unwrap_err()
+        .to_string();
     assert!(!e.contains('\n') && e.contains("9 rows"), "{e}");
 }
 

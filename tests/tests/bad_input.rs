@@ -78,7 +78,11 @@ fn refused(args: &[&str]) -> String {
         "{args:?} panicked:\n{stderr}"
     );
     let lines: Vec<&str> = stderr.lines().collect();
-    assert_eq!(lines.len(), 1, "{args:?}: stderr is not one line:\n{stderr}");
+    assert_eq!(
+        lines.len(),
+        1,
+        "{args:?}: stderr is not one line:\n{stderr}"
+    );
     assert!(
         lines[0].starts_with("uavnes: error: "),
         "{args:?}: {}",
@@ -127,16 +131,32 @@ fn bad_config_files_are_refused_in_one_line_by_every_command() {
         ("inf.toml", "[uav]\np_max_w = inf\n", "uav.p_max_w"),
         ("range.toml", "[replay]\nalpha = 1.5\n", "replay.alpha"),
         ("negative.toml", "[uav]\ncount = -1\n", "uav.count"),
-        ("hidden_empty.toml", "[maddpg]\nactor_hidden = []\n", "maddpg.actor_hidden"),
-        ("hidden_zero.toml", "[maddpg]\ncritic_hidden = [64, 0]\n", "maddpg.critic_hidden[1]"),
-        ("batch.toml", "[maddpg]\nbatch_size = 100000\n", "maddpg.batch_size"),
+        (
+            "hidden_empty.toml",
+            "[maddpg]\nactor_hidden = []\n",
+            "maddpg.actor_hidden",
+        ),
+        (
+            "hidden_zero.toml",
+            "[maddpg]\ncritic_hidden = [64, 0]\n",
+            "maddpg.critic_hidden[1]",
+        ),
+        (
+            "batch.toml",
+            "[maddpg]\nbatch_size = 100000\n",
+            "maddpg.batch_size",
+        ),
         (
             "deadlock.toml",
             "[rate_limiter]\nerror_buffer = 10.0\n",
             "rate_limiter.error_buffer",
         ),
         ("slots.toml", "[ipc]\nmax_actors = 40\n", "ipc.max_actors"),
-        ("nonfinite.toml", "[train]\nmax_nonfinite = 0\n", "train.max_nonfinite"),
+        (
+            "nonfinite.toml",
+            "[train]\nmax_nonfinite = 0\n",
+            "train.max_nonfinite",
+        ),
     ];
     for (name, text, needle) in cases {
         let f = write(&dir, name, text.as_bytes());
@@ -153,7 +173,15 @@ fn truncated_config_files_are_refused_or_accepted_never_panic() {
     let bytes = DEFAULT_TOML.as_bytes();
     // Byte offsets, some inside a multi-byte character (Δ in the first lines: invalid UTF-8).
     let delta = DEFAULT_TOML.find('Δ').expect("the default has a Δ");
-    let mut cuts = vec![1, 7, 20, delta + 1, bytes.len() / 3, bytes.len() / 2, bytes.len() - 2];
+    let mut cuts = vec![
+        1,
+        7,
+        20,
+        delta + 1,
+        bytes.len() / 3,
+        bytes.len() / 2,
+        bytes.len() - 2,
+    ];
     cuts.extend((1..12).map(|k| k * bytes.len() / 12 + 3));
     let mut refusals = 0;
     for cut in cuts {
@@ -274,7 +302,10 @@ fn tree_hash(dir: &Path) -> BTreeMap<PathBuf, (u64, u64)> {
             } else {
                 let b = std::fs::read(&p).unwrap();
                 let h = uavnes_shared::config::fnv1a64(&b);
-                out.insert(p.strip_prefix(root).unwrap().to_path_buf(), (b.len() as u64, h));
+                out.insert(
+                    p.strip_prefix(root).unwrap().to_path_buf(),
+                    (b.len() as u64, h),
+                );
             }
         }
     }
@@ -287,7 +318,14 @@ fn tree_hash(dir: &Path) -> BTreeMap<PathBuf, (u64, u64)> {
 fn resume_refused(dir: &Path, needle: &str) {
     let before = tree_hash(dir);
     let d = dir.display().to_string();
-    let l = refused(&["train", "--in-process", "--resume", &d, "--eval-episodes", "0"]);
+    let l = refused(&[
+        "train",
+        "--in-process",
+        "--resume",
+        &d,
+        "--eval-episodes",
+        "0",
+    ]);
     assert!(l.contains(needle), "{}: {l}", dir.display());
     assert_eq!(tree_hash(dir), before, "{} changed", dir.display());
     // Over processes too (the transport is chosen after the checkpoint is read).
@@ -322,7 +360,10 @@ fn st_join(header: &serde_json::Map<String, serde_json::Value>, data: &[u8]) -> 
     out
 }
 
-fn edit_model(dir: &Path, f: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>, &mut Vec<u8>)) {
+fn edit_model(
+    dir: &Path,
+    f: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>, &mut Vec<u8>),
+) {
     let p = dir.join("checkpoint/model.safetensors");
     let (mut h, mut data) = st_split(&std::fs::read(&p).unwrap());
     f(&mut h, &mut data);
@@ -400,7 +441,9 @@ fn tensors_of_the_wrong_shape_or_dtype_missing_or_non_finite_are_named() {
     // NaN bytes in a tensor.
     let dir = damaged("nan", |d| {
         edit_model(d, |h, data| {
-            let at = h["agents.0.actor.0.weight"]["data_offsets"][0].as_u64().unwrap() as usize;
+            let at = h["agents.0.actor.0.weight"]["data_offsets"][0]
+                .as_u64()
+                .unwrap() as usize;
             data[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
         })
     });
@@ -413,7 +456,10 @@ fn a_state_of_another_config_or_version_or_no_run_at_all_is_refused() {
     // Another config under the same fingerprint: the stored config was edited.
     let dir = damaged("fp", |d| {
         edit_state(d, |v| {
-            let t = v["config_toml"].as_str().unwrap().replace("count = 40", "count = 41");
+            let t = v["config_toml"]
+                .as_str()
+                .unwrap()
+                .replace("count = 40", "count = 41");
             v["config_toml"] = t.into();
         })
     });
@@ -434,7 +480,9 @@ fn a_state_of_another_config_or_version_or_no_run_at_all_is_refused() {
     });
     resume_refused(&dir, "agents.0.critic");
     let _ = std::fs::remove_dir_all(&dir);
-    let dir = damaged("version", |d| edit_state(d, |v| v["format_version"] = 99.into()));
+    let dir = damaged("version", |d| {
+        edit_state(d, |v| v["format_version"] = 99.into())
+    });
     resume_refused(&dir, "format version 99");
     let _ = std::fs::remove_dir_all(&dir);
     let dir = damaged("state", |d| {
@@ -486,7 +534,12 @@ fn a_diverging_run_stops_after_max_nonfinite_refused_updates() {
     args.extend_from_slice(TINY);
     // An absurd learning rate: the first step throws the critic to ±1e38, its next loss
     // overflows, and every update after that is refused.
-    args.extend_from_slice(&["--set", "maddpg.critic_lr=1e38", "--set", "train.max_nonfinite=3"]);
+    args.extend_from_slice(&[
+        "--set",
+        "maddpg.critic_lr=1e38",
+        "--set",
+        "train.max_nonfinite=3",
+    ]);
     let out = run(&args);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "a diverged run succeeded:\n{stderr}");
@@ -496,9 +549,15 @@ fn a_diverging_run_stops_after_max_nonfinite_refused_updates() {
         .iter()
         .filter(|l| l.starts_with("uavnes: warning: update "))
         .collect();
-    assert_eq!(warnings.len(), 3, "one warning per refused update:\n{stderr}");
+    assert_eq!(
+        warnings.len(),
+        3,
+        "one warning per refused update:\n{stderr}"
+    );
     assert!(
-        warnings.iter().all(|w| w.contains("(episode ") && w.contains("refused")),
+        warnings
+            .iter()
+            .all(|w| w.contains("(episode ") && w.contains("refused")),
         "{stderr}"
     );
     let last = lines.last().unwrap();
@@ -587,7 +646,11 @@ impl Drop for Proc {
 
 fn inspect(run: &str) -> serde_json::Value {
     let out = run_cmd(&["inspect", "--run", run, "--json"]);
-    assert!(out.status.success(), "inspect: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "inspect: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("inspect --json prints JSON")
 }
 
@@ -602,7 +665,10 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
     let id = format!(
         "rogue{}-{}",
         std::process::id(),
-        SystemTime::now().duration_since(UNIX_EPOCH).unwrap().subsec_micros()
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .subsec_micros()
     );
     let mut args = vec![
         "train",
@@ -626,19 +692,38 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
         learner.transcript()
     );
     let config = dir.join("config.toml").display().to_string();
-    let mut rogue = Proc::spawn(&["rogue-publisher", "--run", &id, "--config", &config, "--id", "1"]);
-    let st = rogue.wait_exit(Duration::from_secs(60)).expect("the rogue exits");
+    let mut rogue = Proc::spawn(&[
+        "rogue-publisher",
+        "--run",
+        &id,
+        "--config",
+        &config,
+        "--id",
+        "1",
+    ]);
+    let st = rogue
+        .wait_exit(Duration::from_secs(60))
+        .expect("the rogue exits");
     assert!(st.success(), "rogue failed:\n{}", rogue.transcript());
-    let sent: serde_json::Value =
-        serde_json::from_str(rogue.out.lock().unwrap().last().expect("the rogue's report"))
-            .unwrap();
+    let sent: serde_json::Value = serde_json::from_str(
+        rogue
+            .out
+            .lock()
+            .unwrap()
+            .last()
+            .expect("the rogue's report"),
+    )
+    .unwrap();
     let total: u64 = sent["rejected"]
         .as_object()
         .unwrap()
         .values()
         .map(|v| v.as_u64().unwrap())
         .sum();
-    assert!(total >= 9, "the rogue delivered only {total} malformed batches: {sent}");
+    assert!(
+        total >= 9,
+        "the rogue delivered only {total} malformed batches: {sent}"
+    );
     // The learner counts each cause and keeps training.
     let start = Instant::now();
     let (first, snap) = loop {
@@ -676,7 +761,9 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
     unsafe {
         libc::kill(learner.child.id() as libc::pid_t, libc::SIGINT);
     }
-    let st = learner.wait_exit(Duration::from_secs(30)).expect("learner exits on SIGINT");
+    let st = learner
+        .wait_exit(Duration::from_secs(30))
+        .expect("learner exits on SIGINT");
     assert!(st.code().is_some(), "learner died of a signal: {st:?}");
     let t = learner.transcript();
     assert!(!t.contains("panicked"), "{t}");
@@ -685,8 +772,7 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
         serde_json::from_slice(&std::fs::read(dir.join("ipc_summary.json")).unwrap()).unwrap();
     assert_eq!(summary["ipc"]["batches_rejected"].as_u64().unwrap(), total);
     assert_eq!(
-        summary["learner"]["rows_nonfinite"],
-        sent["nonfinite_rows"],
+        summary["learner"]["rows_nonfinite"], sent["nonfinite_rows"],
         "{summary}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -242,7 +242,10 @@ fn read_f32(
             path: path.to_string(),
             name: name.to_string(),
         })?;
-    if t.dtype() != Dtype::F32 || t.shape() != shape || t.data().len() != 4 * shape.iter().product::<usize>() {
+    if t.dtype() != Dtype::F32
+        || t.shape() != shape
+        || t.data().len() != 4 * shape.iter().product::<usize>()
+    {
         return Err(CheckpointError::TensorShape {
             path: path.to_string(),
             name: name.to_string(),

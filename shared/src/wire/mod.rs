@@ -106,9 +106,9 @@ pub use transitions::{
     TransitionPublisher, TransitionSubscriber,
 };
 pub use types::{
-    ANY_ACTOR, BatchExpectation, Control, ControlMsg, EpisodeRecord, EpisodeStats,
-    FORMAT_VERSION, HeaderError, LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH,
-    REJECT_CAUSES, RefuseReason, RejectCause, TransitionHeader, WeightsHeader, validate_batch,
+    ANY_ACTOR, BatchExpectation, Control, ControlMsg, EpisodeRecord, EpisodeStats, FORMAT_VERSION,
+    HeaderError, LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH, REJECT_CAUSES, RefuseReason,
+    RejectCause, TransitionHeader, WeightsHeader, validate_batch,
 };
 pub use weights::{WeightsLoan, WeightsPublisher, WeightsReady, WeightsSubscriber};
 

@@ -24,8 +24,7 @@ use super::qos::{
 };
 use super::time::monotonic_ns;
 use super::types::{
-    BatchExpectation, EpisodeRecord, EpisodeStats, FORMAT_VERSION, TransitionHeader,
-    validate_batch,
+    BatchExpectation, EpisodeRecord, EpisodeStats, FORMAT_VERSION, TransitionHeader, validate_batch,
 };
 use super::{PeerEvents, Recv, RunId, WireParams, drain_listener};
 

@@ -28,8 +28,8 @@ fn rogue(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
     use std::time::Duration;
     use uavnes_shared::config::ConfigBuilder;
     use uavnes_shared::wire::{
-        self, ControlClient, MAX_ACTORS, NodeRole, RunId, SignalHandlingMode,
-        TransitionHeader, TransitionPublisher, WireParams,
+        self, ControlClient, MAX_ACTORS, NodeRole, RunId, SignalHandlingMode, TransitionHeader,
+        TransitionPublisher, WireParams,
     };
 
     let arg = |name: &str| -> Result<&str, String> {
@@ -59,15 +59,39 @@ fn rogue(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
     // (cause as `inspect` names it, what to do to the header)
     type Tamper = Box<dyn Fn(&mut TransitionHeader)>;
     let damage: Vec<(&str, Tamper)> = vec![
-        ("format_version", Box::new(|h: &mut TransitionHeader| h.format_version += 1)),
-        ("fingerprint", Box::new(|h: &mut TransitionHeader| h.fingerprint ^= 0xdead)),
-        ("row_len", Box::new(|h: &mut TransitionHeader| h.row_len += 1)),
+        (
+            "format_version",
+            Box::new(|h: &mut TransitionHeader| h.format_version += 1),
+        ),
+        (
+            "fingerprint",
+            Box::new(|h: &mut TransitionHeader| h.fingerprint ^= 0xdead),
+        ),
+        (
+            "row_len",
+            Box::new(|h: &mut TransitionHeader| h.row_len += 1),
+        ),
         // More rows than the slice holds: reading them would run past the payload.
-        ("payload_len", Box::new(|h: &mut TransitionHeader| h.rows += 1)),
-        ("payload_len", Box::new(|h: &mut TransitionHeader| h.rows = u32::MAX)),
-        ("actor_id", Box::new(|h: &mut TransitionHeader| h.actor_id = (h.actor_id + 1) % MAX_ACTORS as u32)),
-        ("actor_id", Box::new(|h: &mut TransitionHeader| h.actor_id = 9999)),
-        ("episodes", Box::new(|h: &mut TransitionHeader| h.episodes_finished = 99)),
+        (
+            "payload_len",
+            Box::new(|h: &mut TransitionHeader| h.rows += 1),
+        ),
+        (
+            "payload_len",
+            Box::new(|h: &mut TransitionHeader| h.rows = u32::MAX),
+        ),
+        (
+            "actor_id",
+            Box::new(|h: &mut TransitionHeader| h.actor_id = (h.actor_id + 1) % MAX_ACTORS as u32),
+        ),
+        (
+            "actor_id",
+            Box::new(|h: &mut TransitionHeader| h.actor_id = 9999),
+        ),
+        (
+            "episodes",
+            Box::new(|h: &mut TransitionHeader| h.episodes_finished = 99),
+        ),
         (
             "episodes",
             Box::new(|h: &mut TransitionHeader| {
