@@ -29,8 +29,11 @@ pub struct State {
     pub critic_lr: f64,
 }
 
+/// Why a checkpoint cannot be resumed: one variant per problem, each naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    #[error("{0} does not exist")]
+    NoDir(String),
     #[error("{0} is not a run directory (no {STATE_FILE})")]
     NotARun(String),
     #[error("cannot read {path}: {source}")]
@@ -38,84 +41,37 @@ pub enum CheckpointError {
         path: String,
         source: std::io::Error,
     },
-    #[error("{path} is corrupt: {reason}")]
-    Corrupt { path: String, reason: String },
-    #[error("checkpoint format version {found}, this build reads {FORMAT_VERSION}")]
-    Version { found: u32 },
-    #[error("checkpoint was made with config {found}, this run has {expected}")]
-    Fingerprint { found: String, expected: String },
-    /// The config stored in state.json no longer builds (edited, or from another version).
-    #[error("{path}: its stored config is refused: {reason}")]
+    #[error("{path} is not a valid checkpoint state: {reason}")]
+    State { path: String, reason: String },
+    #[error("{path}: checkpoint format version {found}, this build reads {FORMAT_VERSION}")]
+    Version { path: String, found: u32 },
+    #[error("{path}: the stored config is refused: {reason}")]
     Config { path: String, reason: String },
-}
-
-/// The trained actors of a checkpoint, without the critics, optimisers or a replay: what
-/// evaluation needs.
-#[derive(Debug, Clone)]
-pub struct TrainedActors {
-    /// The run's config (from state.json); its dims and hidden sizes shape the actors.
-    pub config: Config,
-    pub run_seed: u64,
-    pub dims: Dims,
-    pub shape: MlpShape,
-    /// Every agent's actor parameters, agent after agent (as the learner publishes them).
-    pub params: Vec<f32>,
-    pub weights_version: u64,
-    pub episodes: u64,
-}
-
-/// Reads the actor networks of `run_dir`'s checkpoint; a missing, truncated or corrupt file
-/// is an error naming it.
-pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
-    let state = read_state(run_dir)?;
-    let state_path = run_dir.join(STATE_FILE).display().to_string();
-    let config = ConfigBuilder::new()
-        .text(&state_path, &state.config_toml)
-        .build()
-        .map_err(|e| CheckpointError::Config {
-            path: state_path.clone(),
-            reason: e.to_string(),
-        })?;
-    let dims = Dims::from_config(&config);
-    let shape = crate::maddpg::actor_shape(&config, dims.obs);
-    let path = run_dir.join(MODEL_FILE);
-    let p = path.display().to_string();
-    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt {
-        path: p.clone(),
-        reason: e.to_string(),
-    })?;
-    let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
-    let sizes = &shape.sizes;
-    for i in 0..dims.n_uavs {
-        for l in 0..sizes.len() - 1 {
-            let prefix = format!("agents.{i}.actor.{l}");
-            params.extend(read_f32(
-                &st,
-                &format!("{prefix}.weight"),
-                &[sizes[l + 1], sizes[l]],
-                &p,
-            )?);
-            params.extend(read_f32(
-                &st,
-                &format!("{prefix}.bias"),
-                &[sizes[l + 1]],
-                &p,
-            )?);
-        }
-    }
-    Ok(TrainedActors {
-        config,
-        run_seed: state.run_seed,
-        dims,
-        shape,
-        params,
-        weights_version: state.counters.weights_version,
-        episodes: state.counters.episodes,
-    })
+    #[error("{path}: checkpoint was made with config {found}, this run has {expected}")]
+    Fingerprint {
+        path: String,
+        found: String,
+        expected: String,
+    },
+    #[error("{path} is not a readable safetensors file (truncated or corrupt): {reason}")]
+    Model { path: String, reason: String },
+    #[error("{path}: tensor {name} is missing")]
+    MissingTensor { path: String, name: String },
+    #[error("{path}: tensor {name} is {found}, expected F32 {expected:?}")]
+    TensorShape {
+        path: String,
+        name: String,
+        expected: Vec<usize>,
+        found: String,
+    },
+    #[error("{path}: tensor {name} holds a non-finite value")]
+    NonFinite { path: String, name: String },
+    #[error("{path}: state has {found} agents, the config has {expected}")]
+    AgentCount {
+        path: String,
+        found: usize,
+        expected: usize,
+    },
 }
 
 fn bytes(x: &[f32]) -> Vec<u8> {
@@ -200,24 +156,108 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
 
 /// Reads a run's state (config, counters) without the tensors.
 pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
+    if !run_dir.is_dir() {
+        return Err(CheckpointError::NoDir(run_dir.display().to_string()));
+    }
     let path = run_dir.join(STATE_FILE);
     if !path.exists() {
         return Err(CheckpointError::NotARun(run_dir.display().to_string()));
     }
+    let p = path.display().to_string();
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
-        path: path.display().to_string(),
+        path: p.clone(),
         source,
     })?;
-    let state: State = serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })?;
-    if state.format_version != FORMAT_VERSION {
+    // The version first, so a state of another format says so rather than "missing field".
+    let version = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .and_then(|v| v.get("format_version")?.as_u64());
+    if let Some(found) = version
+        && found != u64::from(FORMAT_VERSION)
+    {
         return Err(CheckpointError::Version {
-            found: state.format_version,
+            path: p,
+            found: u32::try_from(found).unwrap_or(u32::MAX),
         });
     }
-    Ok(state)
+    serde_json::from_str(&text).map_err(|e| CheckpointError::State {
+        path: p,
+        reason: e.to_string(),
+    })
+}
+
+/// The state and the config it stores, built (validated) and checked against its fingerprint:
+/// what `train --resume` runs with.
+pub fn read_run(run_dir: &Path) -> Result<(State, Config), CheckpointError> {
+    let state = read_state(run_dir)?;
+    let path = run_dir.join(STATE_FILE).display().to_string();
+    let config = ConfigBuilder::new()
+        .text(&path, &state.config_toml)
+        .build()
+        .map_err(|e| CheckpointError::Config {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+    let expected = format!("{:016x}", config.fingerprint());
+    if state.config_fingerprint != expected {
+        return Err(CheckpointError::Fingerprint {
+            path,
+            found: state.config_fingerprint,
+            expected,
+        });
+    }
+    Ok((state, config))
+}
+
+/// The trained actors of a checkpoint, without the critics, optimisers or a replay: what
+/// evaluation needs.
+#[derive(Debug, Clone)]
+pub struct TrainedActors {
+    /// The run's config (from state.json); its dims and hidden sizes shape the actors.
+    pub config: Config,
+    pub run_seed: u64,
+    pub dims: Dims,
+    pub shape: MlpShape,
+    /// Every agent's actor parameters, agent after agent (as the learner publishes them).
+    pub params: Vec<f32>,
+    pub weights_version: u64,
+    pub episodes: u64,
+}
+
+/// Reads the actor networks of `run_dir`'s checkpoint; a missing, truncated or corrupt file
+/// is an error naming it.
+pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
+    let (state, config) = read_run(run_dir)?;
+    let dims = Dims::from_config(&config);
+    let shape = crate::maddpg::actor_shape(&config, dims.obs);
+    let path = run_dir.join(MODEL_FILE);
+    let p = path.display().to_string();
+    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Model {
+        path: p.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
+    for i in 0..dims.n_uavs {
+        params.extend(read_net(
+            &st,
+            &format!("agents.{i}.actor"),
+            &shape.sizes,
+            &p,
+        )?);
+    }
+    Ok(TrainedActors {
+        config,
+        run_seed: state.run_seed,
+        dims,
+        shape,
+        params,
+        weights_version: state.counters.weights_version,
+        episodes: state.counters.episodes,
+    })
 }
 
 fn load_net(
@@ -226,8 +266,20 @@ fn load_net(
     net: &mut Mlp,
     path: &str,
 ) -> Result<(), CheckpointError> {
-    let sizes = net.shape().sizes.clone();
-    let mut flat = Vec::with_capacity(net.n_params());
+    let flat = read_net(st, prefix, &net.shape().sizes.clone(), path)?;
+    net.params_mut().copy_from_slice(&flat);
+    Ok(())
+}
+
+/// One network's flat parameters (layer after layer, weight then bias), each tensor checked
+/// for its name, shape, dtype and finiteness.
+fn read_net(
+    st: &SafeTensors<'_>,
+    prefix: &str,
+    sizes: &[usize],
+    path: &str,
+) -> Result<Vec<f32>, CheckpointError> {
+    let mut flat = Vec::new();
     for l in 0..sizes.len() - 1 {
         for (suffix, shape) in [
             ("weight", vec![sizes[l + 1], sizes[l]]),
@@ -237,8 +289,7 @@ fn load_net(
             flat.extend(read_f32(st, &name, &shape, path)?);
         }
     }
-    net.params_mut().copy_from_slice(&flat);
-    Ok(())
+    Ok(flat)
 }
 
 fn read_f32(
@@ -247,24 +298,35 @@ fn read_f32(
     shape: &[usize],
     path: &str,
 ) -> Result<Vec<f32>, CheckpointError> {
-    let corrupt = |reason: String| CheckpointError::Corrupt {
-        path: path.to_string(),
-        reason,
-    };
     let t = st
         .tensor(name)
-        .map_err(|e| corrupt(format!("{name}: {e}")))?;
-    if t.dtype() != Dtype::F32 || t.shape() != shape {
-        return Err(corrupt(format!(
-            "{name}: expected f32 {shape:?}, found {:?} {:?}",
-            t.dtype(),
-            t.shape()
-        )));
+        .map_err(|_| CheckpointError::MissingTensor {
+            path: path.to_string(),
+            name: name.to_string(),
+        })?;
+    if t.dtype() != Dtype::F32
+        || t.shape() != shape
+        || t.data().len() != 4 * shape.iter().product::<usize>()
+    {
+        return Err(CheckpointError::TensorShape {
+            path: path.to_string(),
+            name: name.to_string(),
+            expected: shape.to_vec(),
+            found: format!("{:?} {:?}", t.dtype(), t.shape()),
+        });
     }
-    Ok(t.data()
+    let values: Vec<f32> = t
+        .data()
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect())
+        .collect();
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(CheckpointError::NonFinite {
+            path: path.to_string(),
+            name: name.to_string(),
+        });
+    }
+    Ok(values)
 }
 
 /// Loads the tensors and counters of `run_dir` into `learner` (same config fingerprint).
@@ -273,6 +335,7 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
     let expected = format!("{:016x}", learner.config.fingerprint());
     if state.config_fingerprint != expected {
         return Err(CheckpointError::Fingerprint {
+            path: run_dir.join(STATE_FILE).display().to_string(),
             found: state.config_fingerprint,
             expected,
         });
@@ -283,14 +346,15 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
         path: p.clone(),
         source,
     })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Corrupt {
+    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Model {
         path: p.clone(),
         reason: e.to_string(),
     })?;
     if state.adam_steps.len() != learner.maddpg.agents.len() {
-        return Err(CheckpointError::Corrupt {
-            path: p,
-            reason: "agent count".into(),
+        return Err(CheckpointError::AgentCount {
+            path: run_dir.join(STATE_FILE).display().to_string(),
+            found: state.adam_steps.len(),
+            expected: learner.maddpg.agents.len(),
         });
     }
     for (i, a) in learner.maddpg.agents.iter_mut().enumerate() {
