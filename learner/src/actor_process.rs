@@ -63,6 +63,8 @@ pub struct ActorOptions {
     pub config: Config,
     /// `None`: the learner's run seed (sent with its Accept).
     pub seed: Option<u64>,
+    /// Earlier processes of this id (0 for the first): see `streams::actor_generation_seed`.
+    pub generation: u32,
 }
 
 /// Why the actor stopped.
@@ -158,7 +160,15 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let accepted = ctl
         .join(id, fp, timeout)
         .map_err(|e| map_refusal(run, fp, e))?;
-    let seed = opts.seed.unwrap_or(accepted.run_seed);
+    let seed = uavnes_shared::streams::actor_generation_seed(
+        opts.seed.unwrap_or(accepted.run_seed),
+        id,
+        opts.generation,
+    );
+    println!(
+        "actor {id} of run {run}: generation {}, rollout seed {seed}",
+        opts.generation
+    );
     tx.wait_connected(timeout)?;
     let first = weights.wait_for_version(1, timeout, |h, p| {
         (

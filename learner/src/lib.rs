@@ -6,6 +6,7 @@
 
 pub mod actor_process;
 pub mod bench_ipc;
+pub mod bench_soak;
 pub mod cli;
 pub mod evaluation_report;
 pub mod figures;

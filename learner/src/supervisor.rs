@@ -216,9 +216,11 @@ impl Children {
         &self.spawner
     }
 
-    /// Starts `uavnes actor --run RUN --id ID --config RUN_DIR/config.toml --seed S`, output
-    /// into `actor-<id>.log` (appended: a restarted id keeps its history).
-    pub fn spawn(&mut self, id: u32) -> Result<u32, SupervisorError> {
+    /// Starts `uavnes actor --run RUN --id ID --config RUN_DIR/config.toml --seed S
+    /// --generation G`, output into `actor-<id>.log` (appended: a restarted id keeps its
+    /// history). `generation` counts the earlier processes of this id (their random streams
+    /// must not repeat).
+    pub fn spawn(&mut self, id: u32, generation: u32) -> Result<u32, SupervisorError> {
         let s = &self.spawner;
         let log = s.log_dir.join(format!("actor-{id}.log"));
         let out = File::options()
@@ -243,6 +245,8 @@ impl Children {
             .arg(&s.config_path)
             .arg("--seed")
             .arg(s.seed.to_string())
+            .arg("--generation")
+            .arg(generation.to_string())
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err)

@@ -42,6 +42,21 @@ pub fn rng(run_seed: u64, stream: Stream, index: u64) -> StreamRng {
     StreamRng::seed_from_u64(seed_of(run_seed, stream, index))
 }
 
+/// The run seed an actor process hands its `Rollout`: the run seed itself for the first
+/// process of an id (so a run reproduces), a seed derived from (run seed, actor id, generation)
+/// for a later process of the same id (a respawn, a scale-up reusing the id), so it does not
+/// replay the episodes and noise of the process it replaces.
+pub fn actor_generation_seed(run_seed: u64, actor_id: u32, generation: u32) -> u64 {
+    if generation == 0 {
+        return run_seed;
+    }
+    mix64(seed_of(
+        run_seed,
+        Stream::Exploration,
+        (u64::from(generation) << 32) | u64::from(actor_id),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,5 +71,15 @@ mod tests {
         let e: u64 = rng(2, Stream::Episode, 0).random();
         assert_eq!(a, b);
         assert!(a != c && a != d && a != e && c != d);
+    }
+
+    #[test]
+    fn a_later_generation_of_an_actor_gets_another_seed() {
+        assert_eq!(actor_generation_seed(7, 1, 0), 7);
+        let g1 = actor_generation_seed(7, 1, 1);
+        assert_ne!(g1, 7);
+        assert_ne!(g1, actor_generation_seed(7, 1, 2));
+        assert_ne!(g1, actor_generation_seed(7, 2, 1));
+        assert_ne!(g1, actor_generation_seed(8, 1, 1));
     }
 }

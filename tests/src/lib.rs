@@ -1,1 +1,3 @@
-//! End-to-end tests live in tests/tests/.
+//! End-to-end tests live in tests/tests/; the harness they share is [`harness`].
+
+pub mod harness;

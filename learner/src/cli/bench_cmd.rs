@@ -103,6 +103,85 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[derive(Debug, Args)]
+pub struct BenchSoakArgs {
+    /// How long to run.
+    #[arg(long, default_value_t = 180.0)]
+    pub seconds: f64,
+    /// Actors between the disturbances.
+    #[arg(long, default_value_t = 2)]
+    pub actors: u32,
+    /// Actors each scale-up adds (and the scale-down removes).
+    #[arg(long, default_value_t = 2)]
+    pub extra: u32,
+    /// Seconds of one cycle: scale up, SIGKILL one actor, scale down.
+    #[arg(long, default_value_t = 6.0)]
+    pub period: f64,
+    /// Allowed drift of the last quarter's mean from the first's, percent.
+    #[arg(long, default_value_t = 10.0)]
+    pub tolerance: f64,
+    /// Seconds not judged at the start (default: 10 % of --seconds, at least 10).
+    #[arg(long)]
+    pub warmup: Option<f64>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Run directory (default: a temporary one, removed at the end).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Also write the report (every sample) as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+pub fn soak(args: &BenchSoakArgs) -> anyhow::Result<()> {
+    use crate::bench_soak::{self, SoakSpec};
+    let c = args.config.load()?;
+    anyhow::ensure!(
+        args.seconds.is_finite() && args.seconds >= 10.0 && args.seconds <= 86_400.0,
+        "--seconds must be in [10, 86400]"
+    );
+    anyhow::ensure!(args.actors >= 1, "--actors must be at least 1");
+    anyhow::ensure!(
+        args.period.is_finite() && args.period >= 1.5,
+        "--period must be at least 1.5 s"
+    );
+    let spec = SoakSpec {
+        seconds: args.seconds,
+        actors: args.actors,
+        extra: args.extra,
+        period_s: args.period,
+        tolerance_pct: args.tolerance,
+        warmup_s: args.warmup.unwrap_or((args.seconds * 0.1).max(10.0)),
+        seed: args.seed,
+    };
+    let (dir, temporary) = match &args.out {
+        Some(d) => (d.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!("uavnes-soak-{}", std::process::id())),
+            true,
+        ),
+    };
+    let r = bench_soak::run(&c, &spec, &dir, |line| eprintln!("  {line}"));
+    if temporary {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let r = r?;
+    print!("{}", bench_soak::table(&r, &spec));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&r)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    anyhow::ensure!(
+        r.flat && r.no_rows_lost,
+        "soak verdict: {}{}",
+        if r.flat { "" } else { "not flat " },
+        if r.no_rows_lost { "" } else { "rows lost" }
+    );
+    Ok(())
+}
+
 /// The results as markdown tables (also what docs/performance.md holds).
 pub fn table(r: &BenchResult) -> String {
     use std::fmt::Write;

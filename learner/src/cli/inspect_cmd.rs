@@ -115,6 +115,7 @@ fn snapshot_json(prev: &LearnerStats, cur: &LearnerStats, run: &RunId) -> serde_
             "policy_version": cur.actor_policy_version[i],
             "policy_lag": lag,
             "env_steps": cur.actor_env_steps[i],
+            "respawns": cur.actor_respawns[i],
             "worst_batch_latency_ms": cur.actor_worst_latency_ns[i] as f64 / 1e6,
         }));
     }
@@ -133,6 +134,7 @@ fn snapshot_json(prev: &LearnerStats, cur: &LearnerStats, run: &RunId) -> serde_
         "learner_pid": cur.learner_pid,
         "fingerprint": format!("{:016x}", cur.fingerprint),
         "actors_connected": cur.actors_connected,
+        "respawns": cur.actor_respawns.iter().map(|&r| u64::from(r)).sum::<u64>(),
         "episodes": cur.episodes,
         "updates": cur.learner_updates,
         "updates_per_s": r.per_s(prev.learner_updates, cur.learner_updates),
@@ -170,14 +172,15 @@ fn render(v: &serde_json::Value) -> String {
     );
     let _ = writeln!(
         s,
-        "episodes {}  updates {} ({:.0}/s)  rows {} ({:.0}/s)  dropped {}  rejected {}",
+        "episodes {}  updates {} ({:.0}/s)  rows {} ({:.0}/s)  dropped {}  rejected {}  respawns {}",
         u("episodes"),
         u("updates"),
         f("updates_per_s"),
         u("rows_received"),
         f("rows_per_s"),
         u("rows_dropped"),
-        u("batches_rejected")
+        u("batches_rejected"),
+        u("respawns")
     );
     let _ = writeln!(
         s,

@@ -2,6 +2,7 @@
 
 mod actor_cmd;
 mod bench_cmd;
+mod clean_cmd;
 mod config_cmd;
 mod eval_cmd;
 mod inspect_cmd;
@@ -45,6 +46,9 @@ pub enum Command {
     Scale(scale_cmd::ScaleArgs),
     /// Live view of a running training: actors, throughput, lag, rate limiter, shared memory.
     Inspect(inspect_cmd::InspectArgs),
+    /// Remove the shared-memory files runs whose processes are dead left behind (never a
+    /// live run's); without --run or --all, list them.
+    Clean(clean_cmd::CleanArgs),
     /// Measure the transports.
     Bench {
         #[command(subcommand)]
@@ -56,6 +60,9 @@ pub enum Command {
 pub enum BenchCommand {
     /// Transitions over iceoryx2 vs a Unix socket vs a crossbeam channel vs memcpy.
     Ipc(bench_cmd::BenchIpcArgs),
+    /// Actors join, leave and are killed for S seconds: learner RSS, fds and shared memory
+    /// stay flat, no row is lost (minutes; not in CI).
+    Soak(bench_cmd::BenchSoakArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -101,9 +108,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Actor(args) => actor_cmd::run(&args),
         Command::Scale(args) => scale_cmd::run(&args),
         Command::Inspect(args) => inspect_cmd::run(&args),
+        Command::Clean(args) => clean_cmd::run(&args),
         Command::Bench {
             what: BenchCommand::Ipc(args),
         } => bench_cmd::run(&args),
+        Command::Bench {
+            what: BenchCommand::Soak(args),
+        } => bench_cmd::soak(&args),
     }
 }
 

@@ -90,18 +90,40 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let mut learner = Learner::new(config.clone(), seed, run_dir.clone())?;
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;
+        let metrics = run_dir.join("metrics.csv");
+        let dropped = crate::train::metrics::truncate_to(&metrics, learner.counters.episodes)
+            .with_context(|| format!("trimming {}", metrics.display()))?;
         println!(
-            "resuming {} at episode {}, update {}",
+            "resuming {} at episode {}, update {}{}",
             run_dir.display(),
             learner.counters.episodes,
-            learner.counters.updates
+            learner.counters.updates,
+            if dropped > 0 {
+                format!(
+                    " ({dropped} episode(s) logged after the checkpoint dropped from metrics.csv)"
+                )
+            } else {
+                String::new()
+            }
         );
     }
-    if args.in_process {
-        train_in_process(args, &config, &mut learner, target, seed, &run_dir)?;
+    let interrupted = if args.in_process {
+        train_in_process(args, &config, &mut learner, target, seed, &run_dir)?
     } else {
         let run = run_id.unwrap_or_else(supervisor::new_run_id);
-        train_ipc(args, &config, &mut learner, target, seed, &run_dir, run)?;
+        train_ipc(args, &config, &mut learner, target, seed, &run_dir, run)?
+    };
+    if let Some(sig) = interrupted {
+        // Asked to stop: a checkpoint is written and the actors are stopped; that is a
+        // success (exit 0), with the way to continue.
+        eprintln!(
+            "uavnes: interrupted by {sig}: training stopped at episode {}, update {}; checkpoint in {} (continue with --resume {})",
+            learner.counters.episodes,
+            learner.counters.updates,
+            run_dir.join("checkpoint").display(),
+            run_dir.display()
+        );
+        return Ok(());
     }
     println!(
         "trained {} episodes, {} updates in {:.1} s; checkpoint in {}",
@@ -127,6 +149,17 @@ fn bar_for(learner: &Learner, target: u64) -> ProgressBar {
     bar
 }
 
+/// The signal a training was interrupted by, if it was (after its checkpoint was written).
+fn interrupted_by(result: &anyhow::Result<()>) -> Option<&'static str> {
+    match result {
+        Err(e) => match e.downcast_ref::<TransportError>() {
+            Some(TransportError::Interrupted(sig)) => Some(sig),
+            _ => None,
+        },
+        Ok(()) => None,
+    }
+}
+
 fn train_in_process(
     args: &TrainArgs,
     config: &Config,
@@ -134,7 +167,8 @@ fn train_in_process(
     target: u64,
     seed: u64,
     run_dir: &Path,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Option<&'static str>> {
+    signals::install();
     println!(
         "run {} (seed {seed}, {} actor threads, {target} episodes, config {:016x})",
         run_dir.display(),
@@ -169,22 +203,12 @@ fn train_in_process(
     });
     transport.stop();
     bar.finish_and_clear();
-    result
-}
-
-fn learner_view(l: &Learner) -> LearnerView {
-    LearnerView {
-        episodes: l.counters.episodes,
-        updates: l.counters.updates,
-        weights_version: l.counters.weights_version,
-        rows_received: l.counters.rows_received,
-        rows_dropped: l.counters.rows_dropped,
-        replay_size: l.replay.len() as u64,
-        replay_capacity: l.replay.capacity() as u64,
-        samples_per_insert: l.limiter.samples_per_insert_observed(),
-        insert_blocked: l.limiter.insert_blocked(),
-        sample_blocked: l.limiter.sample_blocked(),
+    let interrupted = interrupted_by(&result);
+    if interrupted.is_some() {
+        learner.checkpoint()?;
+        return Ok(interrupted);
     }
+    result.map(|()| None)
 }
 
 /// The learner process over iceoryx2: spawns `--actors` copies of this executable as actor
@@ -198,7 +222,7 @@ fn train_ipc(
     seed: u64,
     run_dir: &Path,
     run: RunId,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Option<&'static str>> {
     anyhow::ensure!(
         args.actors <= config.ipc.max_actors,
         "--actors {} exceeds ipc.max_actors = {}",
@@ -244,7 +268,7 @@ fn train_ipc(
     let mut last_draw = Instant::now() - Duration::from_secs(1);
     let result = learner.run(&mut transport, target, |l: &Learner, t: &Totals| {
         let mut v = view.borrow_mut();
-        v.learner = learner_view(l);
+        v.learner = LearnerView::of(l);
         for m in v.transport.messages.drain(..) {
             // A hidden bar (output not a terminal) drops `println`: print plainly then.
             if bar.is_hidden() {
@@ -262,25 +286,24 @@ fn train_ipc(
             };
             bar.set_position(l.counters.episodes);
             bar.set_message(format!(
-                "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag} | dropped {}",
+                "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag}{} | dropped {}",
                 100.0 * t.coverage_ema,
                 t.reward_ema,
                 (l.counters.updates - u0) as f64 / dt,
                 (l.counters.rows_received - r0) as f64 / dt,
                 v.transport.actors_connected,
+                if v.transport.respawns > 0 {
+                    format!(" respawns {}", v.transport.respawns)
+                } else {
+                    String::new()
+                },
                 l.counters.rows_dropped
             ));
         }
     });
     bar.finish_and_clear();
-    let interrupted = match &result {
-        Err(e) => matches!(
-            e.downcast_ref::<TransportError>(),
-            Some(TransportError::Interrupted(_))
-        ),
-        Ok(()) => false,
-    };
-    if interrupted {
+    let interrupted = interrupted_by(&result);
+    if interrupted.is_some() {
         learner.checkpoint()?;
     }
     let summary = transport.finish(Duration::from_secs(5));
@@ -289,15 +312,10 @@ fn train_ipc(
     }
     drop(transport);
     write_summary(run_dir, &summary, learner)?;
-    match result {
-        Err(e) if interrupted => Err(e.context(format!(
-            "training stopped at episode {}; checkpoint in {} (continue with --resume {})",
-            learner.counters.episodes,
-            run_dir.join("checkpoint").display(),
-            run_dir.display()
-        ))),
-        r => r,
+    if interrupted.is_some() {
+        return Ok(interrupted);
     }
+    result.map(|()| None)
 }
 
 /// `RUN_DIR/ipc_summary.json`: every actor's rows, sent (its own count) and received.

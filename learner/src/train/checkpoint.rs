@@ -1,10 +1,16 @@
 //! Checkpoints: every network, target network and Adam moment in one safetensors file with
 //! PyTorch-style names (`agents.0.critic.1.weight`, shape [out, in]), and the run's state in
-//! JSON (config, fingerprint, counters, schedules). Both written atomically (temporary file,
-//! fsync, rename). The replay is not saved: a resumed run refills it (min_size_to_sample).
+//! JSON (config, fingerprint, counters, schedules). The replay is not saved: a resumed run
+//! refills it (min_size_to_sample).
+//!
+//! The two files change together: a checkpoint is written whole into `checkpoint.new/` (files
+//! and directory fsynced), then `checkpoint/` becomes `checkpoint.old/`, `checkpoint.new/`
+//! becomes `checkpoint/`, the run directory is fsynced and `checkpoint.old/` removed. A crash
+//! or a full disk at any point leaves a complete checkpoint: the previous one, or the new one;
+//! [`recover`] (run before every read and write) settles a swap a crash interrupted.
 
 use super::{Counters, Learner};
-use crate::evaluation_report::write_atomic;
+use crate::evaluation_report::{sync_dir, write_synced};
 use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
@@ -14,6 +20,68 @@ use uavnes_shared::nn::Mlp;
 pub const FORMAT_VERSION: u32 = 1;
 pub const MODEL_FILE: &str = "checkpoint/model.safetensors";
 pub const STATE_FILE: &str = "checkpoint/state.json";
+const DIR: &str = "checkpoint";
+const NEW_DIR: &str = "checkpoint.new";
+const OLD_DIR: &str = "checkpoint.old";
+
+/// Settles what an interrupted [`save`] left: `checkpoint/` present means it is the current
+/// one (leftovers go); absent with `checkpoint.old/` present means the crash came between the
+/// two renames, when `checkpoint.new/` was already complete: it becomes `checkpoint/` (or, if
+/// it is gone, the old one comes back). Absent with neither: a first checkpoint that never
+/// finished, removed.
+pub fn recover(run_dir: &Path) -> std::io::Result<()> {
+    let (dir, new, old) = (
+        run_dir.join(DIR),
+        run_dir.join(NEW_DIR),
+        run_dir.join(OLD_DIR),
+    );
+    if !dir.exists() && old.exists() {
+        if new.exists() {
+            std::fs::rename(&new, &dir)?;
+        } else {
+            std::fs::rename(&old, &dir)?;
+        }
+        sync_dir(run_dir)?;
+    }
+    for leftover in [new, old] {
+        if leftover.exists() {
+            std::fs::remove_dir_all(&leftover)?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes the checkpoint's files into `checkpoint.new/` and swaps it in (see the module doc).
+fn commit(run_dir: &Path, files: &[(&str, &[u8])]) -> std::io::Result<()> {
+    let named = |e: std::io::Error, p: &Path| {
+        std::io::Error::new(e.kind(), format!("writing {}: {e}", p.display()))
+    };
+    recover(run_dir).map_err(|e| named(e, &run_dir.join(DIR)))?;
+    let (dir, new, old) = (
+        run_dir.join(DIR),
+        run_dir.join(NEW_DIR),
+        run_dir.join(OLD_DIR),
+    );
+    let staged = (|| {
+        std::fs::create_dir_all(&new).map_err(|e| named(e, &new))?;
+        for (name, bytes) in files {
+            let p = new.join(name);
+            write_synced(&p, bytes).map_err(|e| named(e, &p))?;
+        }
+        sync_dir(&new).map_err(|e| named(e, &new))
+    })();
+    if let Err(e) = staged {
+        let _ = std::fs::remove_dir_all(&new);
+        return Err(e);
+    }
+    if dir.exists() {
+        std::fs::rename(&dir, &old).map_err(|e| named(e, &dir))?;
+    }
+    std::fs::rename(&new, &dir).map_err(|e| named(e, &dir))?;
+    sync_dir(run_dir).map_err(|e| named(e, run_dir))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(())
+}
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct State {
@@ -62,7 +130,6 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
 }
 
 pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
-    std::fs::create_dir_all(run_dir.join("checkpoint"))?;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     for (i, a) in learner.maddpg.agents.iter().enumerate() {
         net_tensors(&format!("agents.{i}.actor"), &a.actor, &mut tensors);
@@ -101,7 +168,6 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
         })
         .collect();
     let blob = safetensors::serialize(views, None).map_err(std::io::Error::other)?;
-    write_atomic(&run_dir.join(MODEL_FILE), &blob)?;
     let a0 = &learner.maddpg.agents[0];
     let state = State {
         format_version: FORMAT_VERSION,
@@ -118,14 +184,22 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
         actor_lr: f64::from(a0.actor_opt.lr()),
         critic_lr: f64::from(a0.critic_opt.lr()),
     };
-    write_atomic(
-        &run_dir.join(STATE_FILE),
-        serde_json::to_string_pretty(&state)?.as_bytes(),
+    let state = serde_json::to_string_pretty(&state)?;
+    commit(
+        run_dir,
+        &[
+            ("model.safetensors", &blob),
+            ("state.json", state.as_bytes()),
+        ],
     )
 }
 
 /// Reads a run's state (config, counters) without the tensors.
 pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
+    // A swap a crash interrupted is settled first (best effort: a read-only run still reads).
+    if !run_dir.join(DIR).exists() {
+        let _ = recover(run_dir);
+    }
     let path = run_dir.join(STATE_FILE);
     if !path.exists() {
         return Err(CheckpointError::NotARun(run_dir.display().to_string()));

@@ -151,6 +151,9 @@ impl Source for InProcess {
         max_batches: usize,
         f: &mut dyn FnMut(&BatchMeta, &[f32]),
     ) -> Result<usize, TransportError> {
+        if let Some(sig) = crate::signals::requested() {
+            return Err(TransportError::Interrupted(crate::signals::name(sig)));
+        }
         let mut n = 0;
         let first = match self.batches.recv_timeout(timeout) {
             Ok(b) => b,
@@ -169,6 +172,14 @@ impl Source for InProcess {
             }
         }
         Ok(n)
+    }
+
+    /// SIGINT / SIGTERM (when `signals::install` ran) end the run, received or not.
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        match crate::signals::requested() {
+            Some(sig) => Err(TransportError::Interrupted(crate::signals::name(sig))),
+            None => Ok(()),
+        }
     }
 }
 

@@ -46,6 +46,8 @@ pub const HOUSEKEEPING: Duration = Duration::from_millis(100);
 const STATS_EVERY: Duration = Duration::from_millis(500);
 /// How often the weights' history is offered again (late joiners get it at Accept already).
 const WEIGHTS_SYNC_EVERY: Duration = Duration::from_secs(1);
+/// How long a start waits for the processes of an earlier run with the same id to leave.
+const RUN_IN_USE_WAIT: Duration = Duration::from_secs(3);
 /// A retired actor's buffered batches are drained for at most this long.
 const DRAIN_GONE: Duration = Duration::from_secs(1);
 
@@ -111,6 +113,23 @@ pub struct LearnerView {
     pub sample_blocked: Duration,
 }
 
+impl LearnerView {
+    pub fn of(l: &super::Learner) -> LearnerView {
+        LearnerView {
+            episodes: l.counters.episodes,
+            updates: l.counters.updates,
+            weights_version: l.counters.weights_version,
+            rows_received: l.counters.rows_received,
+            rows_dropped: l.counters.rows_dropped,
+            replay_size: l.replay.len() as u64,
+            replay_capacity: l.replay.capacity() as u64,
+            samples_per_insert: l.limiter.samples_per_insert_observed(),
+            insert_blocked: l.limiter.insert_blocked(),
+            sample_blocked: l.limiter.sample_blocked(),
+        }
+    }
+}
+
 /// What the transport shows the progress bar.
 #[derive(Debug, Clone, Default)]
 pub struct TransportView {
@@ -119,8 +138,21 @@ pub struct TransportView {
     pub lag: Option<(u64, f64, u64)>,
     pub seq_gaps: u64,
     pub batches_rejected: u64,
+    /// Restarts of dead spawned actors so far.
+    pub respawns: u32,
     /// Lines for the user (actor joined, died, refused, ...); the caller prints and clears them.
     pub messages: Vec<String>,
+}
+
+/// What the progress callback may ask of the transport (it never holds the transport itself).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Request {
+    /// As `uavnes scale --actors K`.
+    Scale(u32),
+    /// SIGKILL the spawned actor of this id (`bench soak`'s fault injection).
+    Kill(u32),
+    /// End the run as a signal would (checkpoint, shutdown, summary).
+    End,
 }
 
 /// Shared between the transport and the training loop's progress callback (same thread).
@@ -128,6 +160,8 @@ pub struct TransportView {
 pub struct SharedView {
     pub learner: LearnerView,
     pub transport: TransportView,
+    /// Handled at the transport's next poll.
+    pub requests: Vec<Request>,
 }
 
 /// What the transport needs to start.
@@ -259,6 +293,7 @@ pub struct IpcTransport {
     meta: BatchMeta,
     view: Rc<RefCell<SharedView>>,
     interrupted: Option<i32>,
+    end_requested: bool,
     shutting_down: bool,
     next_housekeeping: Instant,
     next_stats: Instant,
@@ -271,6 +306,15 @@ pub struct IpcTransport {
     batches_rejected: u64,
     shm_estimate: u64,
     n_params: usize,
+    /// Processes spawned so far per actor id (the next one's generation).
+    generations: [u32; MAX_ACTORS],
+    /// Restarts after a death per actor id, bounded by `ipc.max_respawns`.
+    respawns: [u32; MAX_ACTORS],
+    max_respawns: u32,
+    /// Dead actors to restart at the next housekeeping, after the dead-node cleanup.
+    respawn_queue: Vec<u32>,
+    /// Ids whose actor died with its respawns used up.
+    exhausted: Vec<u32>,
 }
 
 impl IpcTransport {
@@ -279,16 +323,24 @@ impl IpcTransport {
     pub fn start(opts: IpcOptions) -> Result<IpcTransport, IpcError> {
         let params = WireParams::from_config(&opts.config);
         params.validate()?;
-        match wire::remove_run_files(&opts.run) {
-            Ok(_) => {}
-            Err(WireError::RunInUse { alive, .. }) => {
-                return Err(IpcError::RunInUse {
-                    run: opts.run.clone(),
-                    alive,
-                });
+        // A crashed run with this id (a resume) may still have actors leaving: they exit
+        // within a heartbeat of noticing the dead learner. Give them a moment, then refuse.
+        let deadline = Instant::now() + RUN_IN_USE_WAIT;
+        let leftovers = loop {
+            match wire::remove_run_files(&opts.run) {
+                Ok(report) => break report.files_removed.len(),
+                Err(WireError::RunInUse { .. }) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                Err(WireError::RunInUse { alive, .. }) => {
+                    return Err(IpcError::RunInUse {
+                        run: opts.run.clone(),
+                        alive,
+                    });
+                }
+                Err(e) => return Err(e.into()),
             }
-            Err(e) => return Err(e.into()),
-        }
+        };
         let node =
             wire::create_node_with(&opts.run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
         let control = ControlServer::open(&node, &opts.run, &params)?;
@@ -319,6 +371,7 @@ impl IpcTransport {
             meta: BatchMeta::default(),
             view: Rc::new(RefCell::new(SharedView::default())),
             interrupted: None,
+            end_requested: false,
             shutting_down: false,
             next_housekeeping: now,
             next_stats: now,
@@ -330,8 +383,19 @@ impl IpcTransport {
             batches_rejected: 0,
             shm_estimate: supervisor::shm_estimate(&params, opts.n_params, params.max_actors),
             n_params: opts.n_params,
+            generations: [0; MAX_ACTORS],
+            respawns: [0; MAX_ACTORS],
+            max_respawns: opts.config.ipc.max_respawns,
+            respawn_queue: Vec::new(),
+            exhausted: Vec::new(),
             params,
         };
+        if leftovers > 0 {
+            t.say(format!(
+                "removed {leftovers} file(s) an earlier process of run {} left in shared memory",
+                t.run
+            ));
+        }
         for _ in 0..opts.actors {
             t.spawn_one()?;
         }
@@ -392,11 +456,30 @@ impl IpcTransport {
             ));
             return Ok(None);
         };
-        let Some(children) = self.children.as_mut() else {
+        if self.children.is_none() {
             return Ok(None);
-        };
-        children.spawn(id)?;
+        }
+        self.spawn_id(id)?;
         Ok(Some(id))
+    }
+
+    /// Spawns a process for `id` with the next generation of that id.
+    fn spawn_id(&mut self, id: u32) -> Result<u32, IpcError> {
+        let Some(children) = self.children.as_mut() else {
+            return Ok(0);
+        };
+        let generation = self.generations[id as usize];
+        let pid = children.spawn(id, generation)?;
+        self.generations[id as usize] += 1;
+        Ok(pid)
+    }
+
+    /// Pids of the actor processes this learner spawned and has not reaped (for `bench soak`).
+    pub fn child_pids(&self) -> Vec<(u32, u32)> {
+        self.children
+            .as_ref()
+            .map(|c| c.live.iter().map(|c| (c.id, c.pid())).collect())
+            .unwrap_or_default()
     }
 
     /// Actors that are connected, or spawned and not yet joined, and not asked to stop.
@@ -651,6 +734,10 @@ impl IpcTransport {
                     if session.end == "died" {
                         session.end = end.to_string();
                     }
+                    // Its publisher vanished first and the slot is archived already.
+                    if !self.shutting_down {
+                        self.say(format!("actor {actor_id} (pid {pid}) left"));
+                    }
                 }
             }
             Control::Heartbeat {
@@ -691,6 +778,19 @@ impl IpcTransport {
     fn poll(&mut self) -> Result<(), IpcError> {
         if let Some(sig) = signals::requested() {
             self.interrupted = Some(sig);
+        }
+        let requests = std::mem::take(&mut self.view.borrow_mut().requests);
+        for r in requests {
+            match r {
+                Request::Scale(k) if !self.shutting_down => self.scale_to(k)?,
+                Request::Kill(id) => {
+                    if let Some(c) = self.children.as_ref().and_then(|c| c.by_id(id)) {
+                        supervisor::signal(c.pid(), libc::SIGKILL);
+                    }
+                }
+                Request::End => self.end_requested = true,
+                Request::Scale(_) => {}
+            }
         }
         let wire = self.wire.as_mut().expect("wire");
         let mut broken = Vec::new();
@@ -754,6 +854,13 @@ impl IpcTransport {
         self.cleanup_now = true;
         self.stopping.retain(|s| s.0 != r.id || s.1 != r.pid);
         let mut found = false;
+        let end = if r.status.success() {
+            "left"
+        } else if r.stop_requested {
+            "stopped"
+        } else {
+            "killed"
+        };
         if let Some(Some(slot)) = self
             .wire
             .as_mut()
@@ -761,14 +868,18 @@ impl IpcTransport {
             && slot.session.pid == r.pid
         {
             found = true;
-            let end = if r.status.success() {
-                "left"
-            } else if r.stop_requested {
-                "stopped"
-            } else {
-                "killed"
-            };
             slot.retire(end);
+            // The exit status says more than a vanished publisher ("died", seen first).
+            if slot.session.end == "died" {
+                slot.session.end = end.to_string();
+            }
+        } else if let Some(s) = self
+            .finished
+            .iter_mut()
+            .rev()
+            .find(|s| s.id == r.id && s.pid == r.pid && s.end == "died")
+        {
+            s.end = end.to_string();
         }
         if !found && !r.status.success() && !r.stop_requested {
             self.failed_before_join = Some(format!(
@@ -780,9 +891,24 @@ impl IpcTransport {
             ));
         }
         if !r.status.success() && !r.stop_requested && !self.shutting_down {
-            let n = self.live_actor_ids().len();
+            let idx = r.id as usize;
+            let what = if self.respawns[idx] < self.max_respawns {
+                self.respawns[idx] += 1;
+                self.respawn_queue.push(r.id);
+                format!(
+                    "respawning it (respawn {} of {}, ipc.max_respawns)",
+                    self.respawns[idx], self.max_respawns
+                )
+            } else {
+                self.exhausted.push(r.id);
+                let n = self.live_actor_ids().len();
+                format!(
+                    "respawn limit reached (ipc.max_respawns = {}); {n} actor(s) left",
+                    self.max_respawns
+                )
+            };
             self.say(format!(
-                "actor {} (pid {}) {}{}; {n} actor(s) left (log: {})",
+                "actor {} (pid {}) {}{}; {what} (log: {})",
                 r.id,
                 r.pid,
                 supervisor::describe_status(&r.status),
@@ -818,6 +944,19 @@ impl IpcTransport {
         if state.cleanups > 0 {
             self.cleanup_now = false;
         }
+        // Restart dead actors now that their ports are gone: same id, next generation.
+        if !self.shutting_down {
+            for id in std::mem::take(&mut self.respawn_queue) {
+                match self.spawn_id(id) {
+                    Ok(pid) => self.say(format!(
+                        "actor {id} respawned as pid {pid} (generation {})",
+                        self.generations[id as usize] - 1
+                    )),
+                    Err(e) => self.say(format!("actor {id}: respawn failed: {e}")),
+                }
+            }
+        }
+        let wire = self.wire.as_mut().expect("wire");
         let mut drained = Vec::new();
         for (i, slot) in wire.slots.iter_mut().enumerate() {
             let Some(slot) = slot else { continue };
@@ -922,6 +1061,7 @@ impl IpcTransport {
             s.actor_batches[i] = a.batches;
             s.actor_seq_gaps[i] = a.seq_gaps;
             s.actor_drops[i] = a.drops;
+            s.actor_respawns[i] = self.respawns[i];
             gaps += a.seq_gaps;
         }
         for (i, slot) in wire.slots.iter().enumerate() {
@@ -950,6 +1090,7 @@ impl IpcTransport {
         v.transport.lag = lag;
         v.transport.seq_gaps = gaps;
         v.transport.batches_rejected = self.batches_rejected;
+        v.transport.respawns = self.respawns.iter().sum();
         Ok(())
     }
 
@@ -1049,6 +1190,9 @@ impl IpcTransport {
         if let Some(sig) = self.interrupted {
             return Err(TransportError::Interrupted(signals::name(sig)));
         }
+        if self.end_requested {
+            return Err(TransportError::Interrupted("a stop request"));
+        }
         if let Some(t) = self.no_actor_since {
             // Actors that die before joining point at a broken setup: stop soon, and say why.
             if let Some(why) = &self.failed_before_join
@@ -1059,7 +1203,15 @@ impl IpcTransport {
                 )));
             }
             if t.elapsed() > self.params.send_timeout {
-                return Err(TransportError::NoActors);
+                if self.exhausted.is_empty() {
+                    return Err(TransportError::NoActors);
+                }
+                return Err(TransportError::Failed(format!(
+                    "every actor is gone: actor(s) {:?} died with their respawns used up (ipc.max_respawns = {}), and none joined for {:.0} s",
+                    self.exhausted,
+                    self.max_respawns,
+                    self.params.send_timeout.as_secs_f64()
+                )));
             }
         }
         Ok(())

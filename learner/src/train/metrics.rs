@@ -48,10 +48,36 @@ pub struct MetricsWriter {
 
 pub const HEADER: &str = "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
 
+/// On resume: drops the rows of episodes after the checkpoint's (a learner killed after its
+/// last checkpoint logged them; the resumed run logs those episode numbers again). Returns how
+/// many rows it dropped.
+pub fn truncate_to(path: &Path, episodes: u64) -> std::io::Result<usize> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(0);
+    };
+    let mut kept = String::with_capacity(text.len());
+    let mut dropped = 0;
+    for (i, line) in text.lines().enumerate() {
+        let ep = line.split(',').next().and_then(|f| f.parse::<u64>().ok());
+        match ep {
+            Some(e) if i > 0 && e > episodes => dropped += 1,
+            _ if i > 0 && ep.is_none() => dropped += 1, // a torn last line
+            _ => {
+                kept.push_str(line);
+                kept.push('\n');
+            }
+        }
+    }
+    if dropped > 0 {
+        crate::evaluation_report::write_atomic(path, kept.as_bytes())?;
+    }
+    Ok(dropped)
+}
+
 impl MetricsWriter {
     /// Appends to an existing file (resume) or starts one with the header.
     pub fn open(path: &Path) -> std::io::Result<MetricsWriter> {
-        let exists = path.exists();
+        let exists = std::fs::metadata(path).is_ok_and(|m| m.len() > 0);
         let mut file = std::io::BufWriter::new(
             std::fs::OpenOptions::new()
                 .create(true)
@@ -96,5 +122,12 @@ impl MetricsWriter {
 
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.file.flush()
+    }
+
+    /// Flushes and fsyncs: before a checkpoint, so the log on disk reaches the checkpoint's
+    /// episode (a resume continues the log from there).
+    pub fn sync(&mut self) -> std::io::Result<()> {
+        self.file.flush()?;
+        self.file.get_ref().sync_data()
     }
 }

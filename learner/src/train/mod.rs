@@ -23,6 +23,9 @@ use uavnes_shared::{Config, Dims, RowLayout};
 
 /// Batches taken from the transport per receive call at most.
 const MAX_BATCHES_PER_RECEIVE: usize = 16;
+/// Periodic checkpoints that may fail in a row (full disk, quota) before training stops:
+/// one failure is a warning and a retry at the next checkpoint, the previous one kept.
+pub const MAX_CHECKPOINT_FAILURES: u32 = 3;
 
 /// Counters that survive a resume.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -108,6 +111,9 @@ impl Learner {
         let on_full = self.config.rate_limiter.on_full;
         let mut totals = Totals::default();
         let mut last_checkpoint = self.counters.episodes;
+        let mut checkpoint_failures = 0u32;
+        // The episode of the checkpoint on disk (the one a resume starts from), when known.
+        let mut on_disk = (self.counters.episodes > 0).then_some(self.counters.episodes);
         self.publish(transport)?;
         while self.counters.episodes < target_episodes {
             transport.maintain()?;
@@ -213,7 +219,35 @@ impl Learner {
                 >= last_checkpoint + self.config.train.checkpoint_every_episodes
             {
                 last_checkpoint = self.counters.episodes;
-                self.checkpoint()?;
+                let saved = metrics
+                    .sync()
+                    .with_context(|| {
+                        format!("writing {}", self.run_dir.join("metrics.csv").display())
+                    })
+                    .and_then(|()| self.checkpoint());
+                match saved {
+                    Ok(()) => {
+                        checkpoint_failures = 0;
+                        on_disk = Some(self.counters.episodes);
+                    }
+                    Err(e) => {
+                        checkpoint_failures += 1;
+                        let kept = match on_disk {
+                            Some(ep) => format!("the checkpoint of episode {ep} is kept"),
+                            None => "no checkpoint is on disk yet".to_string(),
+                        };
+                        eprintln!(
+                            "uavnes: warning: checkpoint at episode {} failed ({checkpoint_failures} of {MAX_CHECKPOINT_FAILURES} in a row): {e:#}; {kept}",
+                            self.counters.episodes
+                        );
+                        if checkpoint_failures >= MAX_CHECKPOINT_FAILURES {
+                            return Err(e.context(format!(
+                                "{MAX_CHECKPOINT_FAILURES} checkpoints failed in a row, training stopped at episode {}; {kept}",
+                                self.counters.episodes
+                            )));
+                        }
+                    }
+                }
             }
             progress(self, &totals);
         }

@@ -360,6 +360,8 @@ pub struct Ipc {
     pub max_actors: u32,
     pub heartbeat_ms: u64,
     pub peer_timeout_ms: u64,
+    /// Restarts of a spawned actor that died, per actor id (0: never restart).
+    pub max_respawns: u32,
 }
 
 impl Config {

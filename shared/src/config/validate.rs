@@ -370,6 +370,13 @@ impl Config {
         if i.peer_timeout_ms <= i.heartbeat_ms {
             c.inconsistent("ipc.peer_timeout_ms", "must exceed ipc.heartbeat_ms".into());
         }
+        // A crash loop is bounded by this; thousands of restarts hide a broken setup.
+        if i.max_respawns > 1000 {
+            c.inconsistent(
+                "ipc.max_respawns",
+                format!("{} exceeds 1000", i.max_respawns),
+            );
+        }
         // The per-actor arrays of the wire's LearnerStats are this long.
         if i.max_actors as usize > crate::wire::MAX_ACTORS {
             c.inconsistent(

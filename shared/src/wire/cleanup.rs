@@ -125,6 +125,32 @@ pub fn run_files(run: &RunId) -> Result<Vec<PathBuf>, WireError> {
     Ok(out)
 }
 
+/// Every run that has a file in `/dev/shm` or under the iceoryx2 root (live or not), from the
+/// file names (`iox2_uavnes.<run>.`): what `uavnes clean` looks at.
+pub fn runs_with_files() -> Vec<RunId> {
+    const PREFIX: &str = "iox2_uavnes.";
+    let root = PathBuf::from(
+        iceoryx2::config::Config::global_config()
+            .global
+            .root_path()
+            .to_string(),
+    );
+    let mut files = Vec::new();
+    scan(Path::new(SHM_DIR), PREFIX, 0, &mut files);
+    scan(&root, PREFIX, 3, &mut files);
+    let mut runs: Vec<RunId> = files
+        .iter()
+        .filter_map(|p| {
+            let name = p.file_name()?.to_string_lossy().into_owned();
+            let rest = name.strip_prefix(PREFIX)?;
+            RunId::new(rest.split('.').next()?).ok()
+        })
+        .collect();
+    runs.sort();
+    runs.dedup();
+    runs
+}
+
 /// Removes everything a run left behind: stale resources of dead nodes (through iceoryx2),
 /// then any remaining file with the run's prefix (static service configs of #1584, the
 /// `*.global_mgmt` node counter iceoryx2 never removes, shm of a crashed creation) and

@@ -93,7 +93,7 @@ use iceoryx2::prelude::{FileName, Node, NodeBuilder, NodeName, SemanticString, i
 
 pub use cleanup::{
     CleanupReport, RunNode, SHM_DIR, cleanup_dead, cleanup_dead_nodes_of_run, remove_run_files,
-    run_files, run_nodes,
+    run_files, run_nodes, runs_with_files,
 };
 pub use control::{Accepted, ControlClient, ControlServer};
 pub use error::WireError;

@@ -629,6 +629,8 @@ pub struct LearnerStats {
     pub actor_batches_sent: [u64; MAX_ACTORS],
     pub actor_env_steps: [u64; MAX_ACTORS],
     pub actor_pid: [u32; MAX_ACTORS],
+    /// Times the learner restarted a spawned actor of this id after it died.
+    pub actor_respawns: [u32; MAX_ACTORS],
 }
 
 impl LearnerStats {
