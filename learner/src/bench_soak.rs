@@ -80,6 +80,9 @@ pub struct SoakReport {
     pub joins: u32,
     pub respawns: u32,
     pub drift: Vec<Drift>,
+    /// The actor count the judged samples share, and how many there are.
+    pub judged_actors: u32,
+    pub judged_samples: usize,
     pub actor_sessions: usize,
     /// Sessions that left cleanly and reported their counts.
     pub sessions_reported: usize,
@@ -299,7 +302,19 @@ fn report(
     learner: &Learner,
     [scale_ups, scale_downs, kills, joins, respawns]: [u32; 5],
 ) -> SoakReport {
-    let judged: Vec<&Sample> = samples.iter().filter(|x| x.t_s >= spec.warmup_s).collect();
+    // Shared memory and descriptors follow the number of actors connected at the moment:
+    // compare samples taken with the same number (the most frequent one).
+    let after: Vec<&Sample> = samples.iter().filter(|x| x.t_s >= spec.warmup_s).collect();
+    let mut counts = [0usize; wire::MAX_ACTORS + 1];
+    for x in &after {
+        counts[(x.actors as usize).min(wire::MAX_ACTORS)] += 1;
+    }
+    let modal = (0..counts.len()).max_by_key(|&k| counts[k]).unwrap_or(0) as u32;
+    let judged: Vec<&Sample> = after
+        .iter()
+        .copied()
+        .filter(|x| x.actors == modal)
+        .collect();
     let col = |f: &dyn Fn(&Sample) -> f64| judged.iter().map(|x| f(x)).collect::<Vec<f64>>();
     let tol = spec.tolerance_pct;
     let drift = vec![
@@ -319,7 +334,8 @@ fn report(
         .sum::<u64>()
         + s.seq_gaps;
     let blocking = config.rate_limiter.on_full == OnFull::Block;
-    let flat = judged.len() >= 8 && drift.iter().all(|d| d.flat);
+    let judged_samples = judged.len();
+    let flat = judged_samples >= 8 && drift.iter().all(|d| d.flat);
     let no_rows_lost = lost == 0 && (!blocking || learner.counters.rows_dropped == 0);
     SoakReport {
         samples,
@@ -329,6 +345,8 @@ fn report(
         joins,
         respawns,
         drift,
+        judged_actors: modal,
+        judged_samples,
         actor_sessions: s.actors.len(),
         sessions_reported: reported.len(),
         rows_sent_reported: s.rows_sent_reported,
@@ -364,8 +382,8 @@ pub fn table(r: &SoakReport, spec: &SoakSpec) -> String {
     );
     let _ = writeln!(
         s,
-        "\n| metric | first quarter | last quarter | change | flat (±{:.0} %) |",
-        spec.tolerance_pct
+        "\njudged: {} samples taken with {} actors connected\n\n| metric | first quarter | last quarter | change | flat (±{:.0} %) |",
+        r.judged_samples, r.judged_actors, spec.tolerance_pct
     );
     let _ = writeln!(s, "|---|---:|---:|---:|---|");
     for d in &r.drift {

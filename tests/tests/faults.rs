@@ -496,3 +496,53 @@ fn an_actor_id_already_taken_is_refused() {
     run.interrupt(&mut learner);
     run.assert_clean(Duration::from_secs(3));
 }
+
+/// A learner of the tiny scenario, for checkpoint files without a training.
+fn tiny_learner(dir: &Path) -> uavnes_learner::train::Learner {
+    let mut b = uavnes_shared::config::ConfigBuilder::new();
+    for kv in TINY.iter().filter(|a| **a != "--set") {
+        b = b.set(kv);
+    }
+    uavnes_learner::train::Learner::new(b.build().unwrap(), 1, dir.to_path_buf()).unwrap()
+}
+
+#[test]
+fn a_checkpoint_swap_cut_short_by_a_crash_leaves_a_complete_checkpoint() {
+    use uavnes_learner::train::checkpoint::{self, read_state, save};
+    let run = Run::new("swap");
+    let other = Run::new("swap");
+    let mut l = tiny_learner(&run.dir);
+    let episodes = |dir: &Path| read_state(dir).unwrap().counters.episodes;
+    l.counters.episodes = 10;
+    save(&run.dir, &l).unwrap();
+    // A complete newer checkpoint, as `checkpoint.new/` is before the renames start.
+    l.counters.episodes = 20;
+    save(&other.dir, &l).unwrap();
+    let new = run.dir.join("checkpoint.new");
+    let old = run.dir.join("checkpoint.old");
+    let cur = run.dir.join("checkpoint");
+
+    // Crash between the two renames: `checkpoint/` is gone, the new one is complete.
+    std::fs::rename(&cur, &old).unwrap();
+    std::fs::rename(other.dir.join("checkpoint"), &new).unwrap();
+    assert_eq!(episodes(&run.dir), 20);
+    assert!(!old.exists() && !new.exists());
+    checkpoint::load(&run.dir, &mut tiny_learner(&run.dir)).unwrap();
+
+    // Crash while `checkpoint.new/` is being written: the current one stays the one read,
+    // and the next checkpoint clears the partial one.
+    std::fs::create_dir_all(&new).unwrap();
+    std::fs::write(new.join("model.safetensors"), b"\x10\x00").unwrap();
+    assert_eq!(episodes(&run.dir), 20);
+    checkpoint::load(&run.dir, &mut tiny_learner(&run.dir)).unwrap();
+    l.counters.episodes = 30;
+    save(&run.dir, &l).unwrap();
+    assert_eq!(episodes(&run.dir), 30);
+    assert!(!old.exists() && !new.exists());
+
+    // Crash after `checkpoint/` became `checkpoint.old/` with `checkpoint.new/` lost: the old
+    // one comes back.
+    std::fs::rename(&cur, &old).unwrap();
+    assert_eq!(episodes(&run.dir), 30);
+    checkpoint::load(&run.dir, &mut tiny_learner(&run.dir)).unwrap();
+}

@@ -48,8 +48,12 @@ const STATS_EVERY: Duration = Duration::from_millis(500);
 const WEIGHTS_SYNC_EVERY: Duration = Duration::from_secs(1);
 /// How long a start waits for the processes of an earlier run with the same id to leave.
 const RUN_IN_USE_WAIT: Duration = Duration::from_secs(3);
-/// A retired actor's buffered batches are drained for at most this long.
-const DRAIN_GONE: Duration = Duration::from_secs(1);
+/// A retired actor's buffered batches are drained for at most this long. Under
+/// `on_full = "block"` the learner takes rows only as fast as it updates (a few thousand rows/s
+/// on a small machine) and each actor may have `subscriber_buffer` batches waiting: a stopped
+/// actor's last rows must not be thrown away because the learner was busy (the soak found 1 s
+/// too short with 4 actors).
+const DRAIN_GONE: Duration = Duration::from_secs(10);
 
 /// The envsim figures of one episode, as they travel in a batch header.
 pub fn record_of(e: &EnvEpisodeStats) -> EpisodeRecord {
@@ -877,9 +881,13 @@ impl IpcTransport {
             .finished
             .iter_mut()
             .rev()
-            .find(|s| s.id == r.id && s.pid == r.pid && s.end == "died")
+            .find(|s| s.id == r.id && s.pid == r.pid)
         {
-            s.end = end.to_string();
+            // Joined, and archived already (its publisher vanished before the reap).
+            found = true;
+            if s.end == "died" {
+                s.end = end.to_string();
+            }
         }
         if !found && !r.status.success() && !r.stop_requested {
             self.failed_before_join = Some(format!(
