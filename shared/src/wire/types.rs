@@ -670,7 +670,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ControlMsg>(), 56);
         assert_eq!(
             core::mem::size_of::<LearnerStats>(),
-            136 + 8 * 8 * MAX_ACTORS + 4 * MAX_ACTORS
+            136 + 8 * 8 * MAX_ACTORS + 2 * 4 * MAX_ACTORS
         );
     }
 
