@@ -717,6 +717,8 @@ pub struct LearnerStats {
     pub actor_batches_sent: [u64; MAX_ACTORS],
     pub actor_env_steps: [u64; MAX_ACTORS],
     pub actor_pid: [u32; MAX_ACTORS],
+    /// Times the learner restarted a spawned actor of this id after it died.
+    pub actor_respawns: [u32; MAX_ACTORS],
 }
 
 impl LearnerStats {
@@ -756,7 +758,7 @@ mod tests {
         assert_eq!(core::mem::size_of::<ControlMsg>(), 56);
         assert_eq!(
             core::mem::size_of::<LearnerStats>(),
-            136 + 8 * (REJECT_CAUSES + 2) + 8 * 8 * MAX_ACTORS + 4 * MAX_ACTORS
+            136 + 8 * (REJECT_CAUSES + 2) + 8 * 8 * MAX_ACTORS + 2 * 4 * MAX_ACTORS
         );
     }
 
