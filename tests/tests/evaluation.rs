@@ -482,9 +482,15 @@ fn a_directory_without_a_sound_checkpoint_is_refused() {
     let model = copy.join("checkpoint/model.safetensors");
     let bytes = std::fs::read(&model).unwrap();
     std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
-    refused(&["eval", "--checkpoint", &s(&copy)], "is corrupt");
+    refused(
+        &["eval", "--checkpoint", &s(&copy)],
+        "model.safetensors is not a readable safetensors file (truncated or corrupt)",
+    );
     std::fs::write(&model, b"not a safetensors file").unwrap();
-    refused(&["eval", "--checkpoint", &s(&copy)], "is corrupt");
+    refused(
+        &["eval", "--checkpoint", &s(&copy)],
+        "model.safetensors is not a readable safetensors file (truncated or corrupt)",
+    );
     std::fs::remove_file(&model).unwrap();
     refused(&["eval", "--checkpoint", &s(&copy)], "model.safetensors");
     let state = copy.join("checkpoint/state.json");
@@ -492,7 +498,7 @@ fn a_directory_without_a_sound_checkpoint_is_refused() {
     std::fs::write(&state, &text[..text.len() / 2]).unwrap();
     refused(
         &["eval", "--checkpoint", &s(&copy)],
-        "state.json is corrupt",
+        "state.json is not a valid checkpoint state",
     );
     refused(&["report", &s(&dir)], "eval.json is missing");
     std::fs::remove_dir_all(dir).unwrap();
