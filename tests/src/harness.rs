@@ -47,6 +47,19 @@ pub const TINY: &[&str] = &[
     "rate_limiter.min_size_to_sample=256",
 ];
 
+/// A fresh path under the temp dir, unique to this process, call and moment (not created).
+pub fn unique_path(tag: &str) -> PathBuf {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let t = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .subsec_micros();
+    let p = std::env::temp_dir().join(format!("uavnes-{tag}-{}-{n}-{t}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
 /// Episodes of a training the test ends itself (SIGINT): far more than it will reach.
 pub const LONG: &str = "1000000";
 

@@ -9,7 +9,6 @@ use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::thread;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -17,38 +16,11 @@ use uavnes_shared::config::{ConfigBuilder, DEFAULT_TOML};
 
 const EXE: &str = env!("CARGO_BIN_EXE_uavnes-e2e");
 
-/// The tiny scenario (as in the multi-process tests): a run takes seconds.
-const TINY: &[&str] = &[
-    "--set",
-    "users.count=40",
-    "--set",
-    "episode.steps=30",
-    "--set",
-    "maddpg.actor_hidden=[16]",
-    "--set",
-    "maddpg.critic_hidden=[32]",
-    "--set",
-    "maddpg.batch_size=32",
-    "--set",
-    "replay.capacity=4096",
-    "--set",
-    "rate_limiter.min_size_to_sample=256",
-];
+use uavnes_tests::harness::TINY;
 
 /// A fresh, unique path under the temp dir (not created).
 fn unique(tag: &str) -> PathBuf {
-    static N: AtomicU32 = AtomicU32::new(0);
-    let t = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .subsec_nanos();
-    let p = std::env::temp_dir().join(format!(
-        "uavnes-bad-{tag}-{}-{}-{t}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    uavnes_tests::harness::unique_path(&format!("bad-{tag}"))
 }
 
 fn run(args: &[&str]) -> Output {

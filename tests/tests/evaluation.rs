@@ -9,29 +9,12 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::thread;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 const EXE: &str = env!("CARGO_BIN_EXE_uavnes-e2e");
 
-/// The tiny scenario (as in multiprocess.rs).
-const TINY: &[&str] = &[
-    "--set",
-    "users.count=40",
-    "--set",
-    "episode.steps=30",
-    "--set",
-    "maddpg.actor_hidden=[16]",
-    "--set",
-    "maddpg.critic_hidden=[32]",
-    "--set",
-    "maddpg.batch_size=32",
-    "--set",
-    "replay.capacity=4096",
-    "--set",
-    "rate_limiter.min_size_to_sample=256",
-];
+use uavnes_tests::harness::TINY;
 
 /// The same scenario as a file, for --scenario.
 const TINY_TOML: &str = "[users]\ncount = 40\n[episode]\nsteps = 30\n";
@@ -42,15 +25,7 @@ const TIMEOUT: Duration = Duration::from_secs(60);
 
 /// A fresh directory under the temp dir, unique to this process, call and moment.
 fn unique_dir(tag: &str) -> PathBuf {
-    static COUNTER: AtomicU32 = AtomicU32::new(0);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let t = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .subsec_micros();
-    let dir =
-        std::env::temp_dir().join(format!("uavnes-eval-{tag}-{}-{n}-{t}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = uavnes_tests::harness::unique_path(&format!("eval-{tag}"));
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
