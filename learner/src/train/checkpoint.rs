@@ -304,16 +304,8 @@ pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
     let (state, config) = read_run(run_dir)?;
     let dims = Dims::from_config(&config);
     let shape = crate::maddpg::actor_shape(&config, dims.obs);
-    let path = run_dir.join(MODEL_FILE);
-    let p = path.display().to_string();
-    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Model {
-        path: p.clone(),
-        reason: e.to_string(),
-    })?;
+    let (p, blob) = read_model(run_dir)?;
+    let st = parse_model(&blob, &p)?;
     let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
     for i in 0..dims.n_uavs {
         params.extend(read_net(
@@ -331,6 +323,24 @@ pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
         params,
         weights_version: state.counters.weights_version,
         episodes: state.counters.episodes,
+    })
+}
+
+/// The model file's path (for errors) and bytes.
+fn read_model(run_dir: &Path) -> Result<(String, Vec<u8>), CheckpointError> {
+    let path = run_dir.join(MODEL_FILE);
+    let p = path.display().to_string();
+    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    Ok((p, blob))
+}
+
+fn parse_model<'a>(blob: &'a [u8], path: &str) -> Result<SafeTensors<'a>, CheckpointError> {
+    SafeTensors::deserialize(blob).map_err(|e| CheckpointError::Model {
+        path: path.to_string(),
+        reason: e.to_string(),
     })
 }
 
@@ -414,16 +424,8 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
             expected,
         });
     }
-    let path = run_dir.join(MODEL_FILE);
-    let p = path.display().to_string();
-    let blob = std::fs::read(&path).map_err(|source| CheckpointError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    let st = SafeTensors::deserialize(&blob).map_err(|e| CheckpointError::Model {
-        path: p.clone(),
-        reason: e.to_string(),
-    })?;
+    let (p, blob) = read_model(run_dir)?;
+    let st = parse_model(&blob, &p)?;
     if state.adam_steps.len() != learner.maddpg.agents.len() {
         return Err(CheckpointError::AgentCount {
             path: run_dir.join(STATE_FILE).display().to_string(),
