@@ -49,15 +49,20 @@ pub const TINY: &[&str] = &[
 
 /// A fresh path under the temp dir, unique to this process, call and moment (not created).
 pub fn unique_path(tag: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("uavnes-{tag}-{}", unique_suffix()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// `<pid>-<call>-<µs>`: distinct across processes, calls and moments.
+fn unique_suffix() -> String {
     static COUNTER: AtomicU32 = AtomicU32::new(0);
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let t = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .unwrap()
         .subsec_micros();
-    let p = std::env::temp_dir().join(format!("uavnes-{tag}-{}-{n}-{t}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    p
+    format!("{}-{n}-{t}", std::process::id())
 }
 
 /// Episodes of a training the test ends itself (SIGINT): far more than it will reach.
@@ -250,13 +255,7 @@ pub struct Run {
 
 impl Run {
     pub fn new(tag: &str) -> Run {
-        static COUNTER: AtomicU32 = AtomicU32::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let t = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .unwrap()
-            .subsec_micros();
-        let id = format!("e{tag}{}-{n}-{t}", std::process::id());
+        let id = format!("e{tag}{}", unique_suffix());
         assert!(id.len() <= 32, "{id}");
         let dir = std::env::temp_dir().join(format!("uavnes-e2e-{id}"));
         let _ = std::fs::remove_dir_all(&dir);

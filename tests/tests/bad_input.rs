@@ -6,17 +6,15 @@
 //! while training goes on. A diverging run stops after `train.max_nonfinite` refused updates.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::{Arc, Mutex, OnceLock};
-use std::thread;
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use uavnes_shared::config::{ConfigBuilder, DEFAULT_TOML};
 
 const EXE: &str = env!("CARGO_BIN_EXE_uavnes-e2e");
 
-use uavnes_tests::harness::TINY;
+use uavnes_tests::harness::{Proc, TINY};
 
 /// A fresh, unique path under the temp dir (not created).
 fn unique(tag: &str) -> PathBuf {
@@ -543,79 +541,6 @@ fn a_diverging_run_stops_after_max_nonfinite_refused_updates() {
 
 // --- wire: a rogue process ---------------------------------------------------------------------
 
-/// A child whose stdout lines are collected as they come.
-struct Proc {
-    child: Child,
-    out: Arc<Mutex<Vec<String>>>,
-    err: Arc<Mutex<Vec<String>>>,
-}
-
-fn collect(r: impl std::io::Read + Send + 'static) -> Arc<Mutex<Vec<String>>> {
-    let lines = Arc::new(Mutex::new(Vec::new()));
-    let l = lines.clone();
-    thread::spawn(move || {
-        for line in BufReader::new(r).lines().map_while(Result::ok) {
-            l.lock().unwrap().push(line);
-        }
-    });
-    lines
-}
-
-impl Proc {
-    fn spawn(args: &[&str]) -> Proc {
-        let mut child = Command::new(EXE)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start uavnes-e2e");
-        let out = collect(child.stdout.take().unwrap());
-        let err = collect(child.stderr.take().unwrap());
-        Proc { child, out, err }
-    }
-
-    fn transcript(&self) -> String {
-        format!(
-            "--- stdout\n{}\n--- stderr\n{}",
-            self.out.lock().unwrap().join("\n"),
-            self.err.lock().unwrap().join("\n")
-        )
-    }
-
-    fn wait_line(&self, timeout: Duration, pred: impl Fn(&str) -> bool) -> bool {
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if self.out.lock().unwrap().iter().any(|l| pred(l)) {
-                return true;
-            }
-            thread::sleep(Duration::from_millis(20));
-        }
-        false
-    }
-
-    fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                thread::sleep(Duration::from_millis(50)); // the readers take the last lines
-                return Some(s);
-            }
-            thread::sleep(Duration::from_millis(20));
-        }
-        None
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if matches!(self.child.try_wait(), Ok(None)) {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
 fn inspect(run: &str) -> serde_json::Value {
     let out = run_cmd(&["inspect", "--run", run, "--json"]);
     assert!(
@@ -658,8 +583,10 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
     args.extend_from_slice(TINY);
     let mut learner = Proc::spawn(&args);
     assert!(
-        learner.wait_line(Duration::from_secs(60), |l| l.starts_with("actor 0 ")
-            && l.contains(" joined;")),
+        learner
+            .wait_line(Duration::from_secs(60), |l| l.starts_with("actor 0 ")
+                && l.contains(" joined;"))
+            .is_some(),
         "actor 0 did not join:\n{}",
         learner.transcript()
     );
@@ -677,15 +604,8 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
         .wait_exit(Duration::from_secs(60))
         .expect("the rogue exits");
     assert!(st.success(), "rogue failed:\n{}", rogue.transcript());
-    let sent: serde_json::Value = serde_json::from_str(
-        rogue
-            .out
-            .lock()
-            .unwrap()
-            .last()
-            .expect("the rogue's report"),
-    )
-    .unwrap();
+    let sent: serde_json::Value =
+        serde_json::from_str(rogue.stdout().last().expect("the rogue's report")).unwrap();
     let total: u64 = sent["rejected"]
         .as_object()
         .unwrap()
@@ -729,10 +649,7 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
         );
     }
     // SIGINT ends the run; the learner neither crashed nor panicked.
-    // SAFETY: kill(2) has no memory-safety preconditions.
-    unsafe {
-        libc::kill(learner.child.id() as libc::pid_t, libc::SIGINT);
-    }
+    learner.signal(libc::SIGINT);
     let st = learner
         .wait_exit(Duration::from_secs(30))
         .expect("learner exits on SIGINT");
