@@ -57,7 +57,7 @@ impl Rollout {
             actor_id,
             episodes_started: 0,
             explore: true,
-            state: vec![vec![0.0; d.state]; n_envs],
+            state: vec![vec![0.0; layout.state.len()]; n_envs],
             obs: vec![vec![0.0; d.n_uavs * d.obs]; n_envs],
             acc: vec![EpisodeAccumulator::default(); n_envs],
             actions: vec![Action::default(); n_envs * d.n_uavs],
@@ -78,7 +78,9 @@ impl Rollout {
         self.noise[e].reset();
         self.acc[e] = EpisodeAccumulator::default();
         let env = self.venv.env(e);
-        env.global_state(&mut self.state[e]);
+        if !self.state[e].is_empty() {
+            env.global_state(&mut self.state[e]);
+        }
         env.observations(&mut self.obs[e]);
     }
 
@@ -140,7 +142,9 @@ impl Rollout {
             for (i, r) in env.rewards().iter().enumerate() {
                 row[l.reward.start + i] = *r as f32;
             }
-            env.global_state(&mut row[l.next_state.clone()]);
+            if !l.next_state.is_empty() {
+                env.global_state(&mut row[l.next_state.clone()]);
+            }
             env.observations(&mut row[l.next_obs.clone()]);
             row[l.done] = if self.infos[e].done { 1.0 } else { 0.0 };
             self.acc[e].add(&self.infos[e]);

@@ -6,9 +6,9 @@ use rand::{Rng, SeedableRng};
 use std::hint::black_box;
 use uavnes_learner::maddpg::Maddpg;
 use uavnes_learner::replay::SampleBatch;
+use uavnes_shared::RowLayout;
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::{Dims, RowLayout};
 
 /// GEMM FLOPs of one forward pass, 2·B·Σ in·out.
 fn fwd(sizes: &[usize], b: usize) -> f64 {
@@ -43,8 +43,7 @@ fn bench(c: &mut Criterion) {
                 .set("rate_limiter.min_size_to_sample=2048")
                 .build()
                 .unwrap();
-            let dims = Dims::from_config(&cfg);
-            let layout = RowLayout::new(dims);
+            let layout = RowLayout::from_config(&cfg);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
             let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
             let batch = SampleBatch {
@@ -59,7 +58,7 @@ fn bench(c: &mut Criterion) {
             let mut pr = Vec::new();
             let a = m.agents[0].actor.shape().sizes.clone();
             let q = m.agents[0].critic.shape().sizes.clone();
-            let flops = update_flops(&a, &q, dims.n_uavs, b);
+            let flops = update_flops(&a, &q, layout.dims.n_uavs, b);
             let name = format!("maddpg_update/{critic_input}/batch_{b}");
             let mut elapsed = std::time::Duration::ZERO;
             let mut iters = 0u64;

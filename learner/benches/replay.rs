@@ -1,5 +1,5 @@
-//! Prioritized replay at the default size: 65 536 rows of 1543 f32 (the default joint
-//! transition), filled before timing, so every insert overwrites and every sample walks a full
+//! Prioritized replay at the default size: 65 536 rows of the default joint transition (283 f32
+//! with the joint-observation critic; `RowLayout::from_config`), filled before timing, so every insert overwrites and every sample walks a full
 //! tree. Shapes: a 64-row actor message in, a 256- and a 1024-row minibatch out, 256 priorities
 //! back.
 
@@ -9,9 +9,13 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;
 use uavnes_learner::replay::{Replay, SampleBatch};
 use uavnes_shared::config::{Replay as ReplayConfig, Sampling};
+use uavnes_shared::{Config, RowLayout};
+
+fn row_len() -> usize {
+    RowLayout::from_config(&Config::default_scenario()).len
+}
 
 const CAPACITY: u32 = 65_536;
-const ROW_LEN: usize = 1543;
 const MESSAGE_ROWS: usize = 64;
 
 fn filled() -> Replay {
@@ -23,8 +27,8 @@ fn filled() -> Replay {
         beta_end: 1.0,
         epsilon: 1e-6,
     };
-    let mut replay = Replay::new(ROW_LEN, &cfg);
-    let message: Vec<f32> = (0..MESSAGE_ROWS * ROW_LEN)
+    let mut replay = Replay::new(row_len(), &cfg);
+    let message: Vec<f32> = (0..MESSAGE_ROWS * row_len())
         .map(|i| i as f32 * 1e-3)
         .collect();
     while replay.len() < replay.capacity() {
@@ -46,13 +50,14 @@ fn filled() -> Replay {
 fn bench(c: &mut Criterion) {
     let mut replay = filled();
     eprintln!(
-        "replay memory at {CAPACITY} × {ROW_LEN} f32: {} B ({:.1} MiB)",
+        "replay memory at {CAPACITY} × {} f32: {} B ({:.1} MiB)",
+        row_len(),
         replay.memory_bytes(),
         replay.memory_bytes() as f64 / (1024.0 * 1024.0)
     );
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
 
-    let message: Vec<f32> = (0..MESSAGE_ROWS * ROW_LEN).map(|i| i as f32).collect();
+    let message: Vec<f32> = (0..MESSAGE_ROWS * row_len()).map(|i| i as f32).collect();
     let mut g = c.benchmark_group("replay");
     g.throughput(Throughput::Elements(MESSAGE_ROWS as u64));
     g.bench_function("insert_64_rows", |b| {
@@ -60,7 +65,7 @@ fn bench(c: &mut Criterion) {
     });
 
     for batch in [256usize, 1024] {
-        let mut out = SampleBatch::with_capacity(batch, ROW_LEN);
+        let mut out = SampleBatch::with_capacity(batch, row_len());
         g.throughput(Throughput::Elements(batch as u64));
         g.bench_function(format!("sample_{batch}"), |b| {
             b.iter(|| {
@@ -70,7 +75,7 @@ fn bench(c: &mut Criterion) {
         });
     }
 
-    let mut out = SampleBatch::with_capacity(256, ROW_LEN);
+    let mut out = SampleBatch::with_capacity(256, row_len());
     replay.sample(256, 0.4, &mut rng, &mut out).unwrap();
     let keys = out.keys.clone();
     let prios: Vec<f64> = (0..256).map(|_| rng.random_range(1e-3..10.0)).collect();

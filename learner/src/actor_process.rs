@@ -25,7 +25,7 @@ use uavnes_shared::wire::{
     self, Control, ControlClient, EpisodeRecord, MAX_EPISODES_PER_BATCH, NodeRole, Recv,
     RefuseReason, RunId, TransitionPublisher, WeightsSubscriber, WireError, WireParams,
 };
-use uavnes_shared::{Config, Dims, RowLayout};
+use uavnes_shared::{Config, RowLayout};
 
 use crate::maddpg::actor_shape;
 use crate::signals;
@@ -122,7 +122,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let params = WireParams::from_config(cfg);
     params.validate()?;
     let fp = params.fingerprint;
-    let layout = RowLayout::new(Dims::from_config(cfg));
+    let layout = RowLayout::from_config(cfg);
     let shape = actor_shape(cfg, layout.dims.obs);
     let n_agents = layout.dims.n_uavs;
     let n_params = shape.n_params() * n_agents;

@@ -411,7 +411,6 @@ fn descend(
 mod tests {
     use super::*;
     use rand::SeedableRng;
-    use uavnes_shared::Dims;
     use uavnes_shared::config::ConfigBuilder;
 
     /// Mean |μ_0(o)| after `updates` updates on rows whose reward is −‖a_0‖² (so the critic
@@ -428,7 +427,7 @@ mod tests {
             .set(&format!("maddpg.action_l2={action_l2}"))
             .build()
             .unwrap();
-        let l = RowLayout::new(Dims::from_config(&c));
+        let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
         let mut m = Maddpg::new(&c, l.clone(), &mut rng);
         // Start the actor far from zero actions: every weight ×20.

@@ -2,7 +2,13 @@
 //!
 //! Defined once: the actor writes rows in this layout straight into shared memory, the learner's
 //! replay stores them as they are and its update reads them by these offsets.
+//!
+//! s and s' are carried only when the critics read them (`maddpg.critic_input =
+//! "global_state"`). With the default joint-observation critic they would be 1 260 of the
+//! row's 1 543 values, written by every actor, moved through shared memory and held in the
+//! replay for nothing; without them a default row is 283 values (1.1 KiB).
 
+use crate::config::{Config, CriticInput};
 use crate::dims::{ACTION_DIM, Dims};
 use std::ops::Range;
 
@@ -22,18 +28,28 @@ pub struct RowLayout {
 }
 
 impl RowLayout {
-    pub fn new(dims: Dims) -> RowLayout {
+    /// The layout the run's critics need: its dimensions and critic input.
+    pub fn from_config(c: &Config) -> RowLayout {
+        RowLayout::new(Dims::from_config(c), c.maddpg.critic_input)
+    }
+
+    /// `state` and `next_state` are empty ranges unless `critic` reads the global state.
+    pub fn new(dims: Dims, critic: CriticInput) -> RowLayout {
+        let state_len = match critic {
+            CriticInput::GlobalState => dims.state,
+            CriticInput::JointObservations => 0,
+        };
         let mut at = 0;
         let mut take = |n: usize| {
             let r = at..at + n;
             at += n;
             r
         };
-        let state = take(dims.state);
+        let state = take(state_len);
         let obs = take(dims.n_uavs * dims.obs);
         let action = take(dims.n_uavs * ACTION_DIM);
         let reward = take(dims.n_uavs);
-        let next_state = take(dims.state);
+        let next_state = take(state_len);
         let next_obs = take(dims.n_uavs * dims.obs);
         let done = take(1).start;
         RowLayout {
@@ -79,10 +95,23 @@ mod tests {
         let d = Dims::new(3, 21, 150, 5);
         assert_eq!(d.obs, 45);
         assert_eq!(d.state, 630);
-        let l = RowLayout::new(d);
+        let l = RowLayout::new(d, CriticInput::GlobalState);
         assert_eq!(l.len, 630 + 135 + 9 + 3 + 630 + 135 + 1);
         assert_eq!(l.agent_obs(2).end, l.obs.end);
         assert_eq!(l.agent_action(1), l.action.start + 3..l.action.start + 6);
         assert_eq!(l.done, l.len - 1);
+    }
+
+    #[test]
+    fn joint_observation_rows_leave_out_the_global_state() {
+        let d = Dims::new(3, 21, 150, 5);
+        let l = RowLayout::new(d, CriticInput::JointObservations);
+        assert!(l.state.is_empty() && l.next_state.is_empty());
+        assert_eq!(l.len, 135 + 9 + 3 + 135 + 1);
+        assert_eq!(l.obs.start, 0);
+        assert_eq!(l.next_obs.end, l.done);
+        assert_eq!(l.done, l.len - 1);
+        let default = RowLayout::from_config(&Config::default_scenario());
+        assert_eq!(default, l, "the default critic reads joint observations");
     }
 }

@@ -3,7 +3,7 @@
 //! One `Vec<f32>` of `capacity × row_len` values is allocated up front and never grows: a row
 //! is a plain slice of it, so inserting costs one `memcpy` and no allocation, sampling reads
 //! rows in place, and the memory per stored row is exactly the row's bytes
-//! (`row_len × 4`; the default 1543-value row is 6172 B) with no per-row header or pointer.
+//! (`row_len × 4`; the default 283-value row is 1132 B) with no per-row header or pointer.
 //! The allocation is zero-filled (`calloc`), so the OS commits pages only as rows arrive.
 
 /// See the module docs. Slots are filled `0, 1, …, capacity − 1` and then overwritten in the
@@ -115,9 +115,9 @@ mod tests {
 
     #[test]
     fn memory_is_the_rows_bytes() {
-        let r = Ring::new(65536, 1543);
-        assert_eq!(r.memory_bytes(), 65536 * 1543 * 4);
-        assert_eq!(r.memory_bytes(), 404_488_192);
+        let r = Ring::new(65536, 283);
+        assert_eq!(r.memory_bytes(), 65536 * 283 * 4);
+        assert_eq!(r.memory_bytes(), 74_186_752);
     }
 
     #[test]

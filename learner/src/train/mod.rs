@@ -20,7 +20,7 @@ use transport::{Sink, Transport, WeightsMsg};
 use uavnes_shared::config::{LrSchedule, OnFull};
 use uavnes_shared::nn::MlpShape;
 use uavnes_shared::streams::{Stream, StreamRng, rng};
-use uavnes_shared::{Config, Dims, RowLayout};
+use uavnes_shared::{Config, RowLayout};
 
 /// Batches taken from the transport per receive call at most.
 const MAX_BATCHES_PER_RECEIVE: usize = 16;
@@ -63,7 +63,7 @@ pub struct Learner {
 
 impl Learner {
     pub fn new(config: Config, run_seed: u64, run_dir: PathBuf) -> anyhow::Result<Learner> {
-        let layout = RowLayout::new(Dims::from_config(&config));
+        let layout = RowLayout::from_config(&config);
         let maddpg = Maddpg::new(&config, layout.clone(), &mut rng(run_seed, Stream::Init, 0));
         let replay = Replay::new(layout.len, &config.replay);
         let b = config.maddpg.batch_size as usize;

@@ -95,7 +95,7 @@ pub use cleanup::{
     CleanupReport, RunNode, SHM_DIR, cleanup_dead, cleanup_dead_nodes_of_run, remove_run_files,
     run_files, run_nodes, runs_with_files,
 };
-pub use control::{Accepted, ControlClient, ControlServer};
+pub use control::{Accepted, ControlClient, ControlServer, ScaleAnswer};
 pub use error::WireError;
 pub use iceoryx2::prelude::SignalHandlingMode;
 pub use qos::events;
@@ -273,7 +273,7 @@ impl WireParams {
     /// alive but stalled that long loses batches, counted), `control_timeout` =
     /// `ipc.peer_timeout_ms`, liveness checked every `ipc.heartbeat_ms / 2` (at least 10 ms).
     pub fn from_config(cfg: &crate::Config) -> WireParams {
-        let layout = crate::RowLayout::new(crate::Dims::from_config(cfg));
+        let layout = crate::RowLayout::from_config(cfg);
         let peer = Duration::from_millis(cfg.ipc.peer_timeout_ms);
         WireParams {
             fingerprint: cfg.fingerprint(),
