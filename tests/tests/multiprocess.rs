@@ -288,6 +288,14 @@ fn scale_spawns_and_stops_actors() {
         "{}",
         up.transcript()
     );
+    // The CLI returns only once the learner has answered the request.
+    assert!(
+        up.stdout()
+            .iter()
+            .any(|l| l.contains("is scaling to 3 actor(s)")),
+        "{}",
+        up.transcript()
+    );
     learner
         .wait_lines(3, Duration::from_secs(20), joined)
         .unwrap_or_else(|| panic!("no 3 actors:\n{}", learner.transcript()));

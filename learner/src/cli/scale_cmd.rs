@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::Args;
 use iceoryx2::prelude::SignalHandlingMode;
 use std::time::Duration;
-use uavnes_shared::wire::{self, Control, ControlClient, MAX_ACTORS, NodeRole, RunId};
+use uavnes_shared::wire::{self, ControlClient, MAX_ACTORS, NodeRole, RunId};
 
 #[derive(Debug, Args)]
 pub struct ScaleArgs {
@@ -32,16 +32,19 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
         let node = wire::create_node_with(&run, NodeRole::Cli, SignalHandlingMode::Disabled)?;
         let ctl = ControlClient::open_existing(&node, &run, Duration::from_secs(3))
             .with_context(|| format!("opening the control services of run {run}"))?;
-        ctl.wait_connected(Duration::from_secs(3))?;
-        let taken = ctl.send(Control::Scale {
-            target_actors: args.actors,
-        })?;
-        anyhow::ensure!(taken, "the learner of run {run} did not take the request");
+        let answer = ctl
+            .scale(args.actors, Duration::from_secs(5))
+            .with_context(|| format!("asking run {run} to scale"))?;
+        anyhow::ensure!(
+            answer.accepted,
+            "the learner of run {run} declined to scale to {} actor(s) (its output says why)",
+            args.actors
+        );
+        println!(
+            "run {run} is scaling to {} actor(s); watch with `uavnes inspect --run {run}`",
+            answer.target_actors
+        );
     }
     supervisor::remove_run_files_if_last(&run, Duration::ZERO);
-    println!(
-        "asked run {run} to scale to {} actor(s); watch with `uavnes inspect --run {run}`",
-        args.actors
-    );
     Ok(())
 }

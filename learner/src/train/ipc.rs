@@ -511,13 +511,15 @@ impl IpcTransport {
         ids
     }
 
-    fn scale_to(&mut self, target: u32) -> Result<(), IpcError> {
+    /// Spawns or stops actors towards `target` (capped at `ipc.max_actors`); returns the
+    /// target it heads for, or None when it declined (and said why).
+    fn scale_to(&mut self, target: u32) -> Result<Option<u32>, IpcError> {
         let target = target.min(self.params.max_actors as u32) as usize;
         let live = self.live_actor_ids();
         if target > live.len() {
             if self.children.is_none() {
                 self.say("scale: this learner does not spawn actors".into());
-                return Ok(());
+                return Ok(None);
             }
             let need = target - live.len();
             let free =
@@ -529,7 +531,7 @@ impl IpcTransport {
                     free >> 20,
                     (per * need as u64) >> 20
                 ));
-                return Ok(());
+                return Ok(None);
             }
             let mut added = Vec::new();
             for _ in 0..need {
@@ -546,7 +548,7 @@ impl IpcTransport {
             }
             self.say(format!("scale to {target}: stopping actor(s) {stop:?}"));
         }
-        Ok(())
+        Ok(Some(target as u32))
     }
 
     fn stop_actor(&mut self, id: u32) -> Result<(), IpcError> {
@@ -769,15 +771,22 @@ impl IpcTransport {
                     slot.batches_sent = batches_delivered;
                 }
             }
-            Control::Scale { target_actors } => {
+            Control::Scale { target_actors, pid } => {
+                // A repeated request (the CLI resends until answered) is a no-op: same target.
                 if !self.shutting_down {
-                    self.scale_to(target_actors)?;
+                    let heading = self.scale_to(target_actors)?;
+                    self.wire().control.send(Control::ScaleAnswer {
+                        pid,
+                        target_actors: heading.unwrap_or(target_actors),
+                        accepted: heading.is_some(),
+                    })?;
                 }
             }
             // Learner -> actor messages (or our own echo): nothing to do.
             Control::Shutdown
             | Control::Stop { .. }
             | Control::Accept { .. }
+            | Control::ScaleAnswer { .. }
             | Control::Refuse { .. } => {}
         }
         Ok(())
@@ -792,7 +801,9 @@ impl IpcTransport {
         let requests = std::mem::take(&mut self.view.borrow_mut().requests);
         for r in requests {
             match r {
-                Request::Scale(k) if !self.shutting_down => self.scale_to(k)?,
+                Request::Scale(k) if !self.shutting_down => {
+                    self.scale_to(k)?;
+                }
                 Request::Kill(id) => {
                     if let Some(c) = self.children.as_ref().and_then(|c| c.by_id(id)) {
                         supervisor::signal(c.pid(), libc::SIGKILL);
@@ -1316,7 +1327,7 @@ impl IpcTransport {
 
     /// Asks the running actors to scale to `target` (as `uavnes scale` does).
     pub fn scale(&mut self, target: u32) -> Result<(), TransportError> {
-        self.scale_to(target).map_err(failed)
+        self.scale_to(target).map(|_| ()).map_err(failed)
     }
 
     pub fn n_params(&self) -> usize {

@@ -333,6 +333,49 @@ impl ControlClient {
         self.handshake(ANY_ACTOR, fingerprint, timeout)
     }
 
+    /// Asks the learner to scale to `target_actors` and waits for its answer. The request is
+    /// sent again every `RESEND` until answered (it is idempotent: a target, not a delta); this
+    /// client must stay alive until then, since a request whose publisher left unread is lost.
+    pub fn scale(&self, target_actors: u32, timeout: Duration) -> Result<ScaleAnswer, WireError> {
+        const RESEND: Duration = Duration::from_millis(500);
+        let start = Instant::now();
+        self.wait_connected(timeout)?;
+        let pid = std::process::id();
+        let mut sent_at: Option<Instant> = None;
+        loop {
+            if sent_at.is_none_or(|t| t.elapsed() >= RESEND) {
+                self.send(Control::Scale { target_actors, pid })?;
+                sent_at = Some(Instant::now());
+            }
+            match self.receive()? {
+                Recv::Msg(Control::ScaleAnswer {
+                    pid: p,
+                    target_actors,
+                    accepted,
+                }) if p == pid => {
+                    return Ok(ScaleAnswer {
+                        target_actors,
+                        accepted,
+                    });
+                }
+                Recv::Msg(Control::Shutdown) => {
+                    return Err(WireError::ShuttingDown {
+                        service: self.down_name.clone(),
+                    });
+                }
+                Recv::Msg(_) | Recv::Rejected(_) => continue,
+                Recv::Empty => {}
+            }
+            if start.elapsed() >= timeout {
+                return Err(WireError::Timeout {
+                    what: format!("the learner's answer to Scale on {}", self.down_name),
+                    after: timeout,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
     fn handshake(
         &self,
         actor_id: u32,
@@ -397,6 +440,15 @@ impl ControlClient {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+}
+
+/// What the learner answered to a Scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScaleAnswer {
+    /// The actor count it now heads for (the request capped at `ipc.max_actors`).
+    pub target_actors: u32,
+    /// False when it declined (it spawns no actors, or shared memory is short).
+    pub accepted: bool,
 }
 
 /// What the learner answered to a Join.

@@ -127,6 +127,8 @@ pub enum WireError {
     },
     #[error("timed out after {after:?} waiting for {what}")]
     Timeout { what: String, after: Duration },
+    #[error("the learner is shutting down ({service})")]
+    ShuttingDown { service: String },
     #[error("the learner refused actor {actor_id}: {reason}")]
     Refused {
         actor_id: u32,

@@ -436,6 +436,7 @@ pub mod kind {
     pub const ACCEPT: u32 = 6;
     pub const REFUSE: u32 = 7;
     pub const STOP: u32 = 8;
+    pub const SCALE_ANSWER: u32 = 9;
 }
 
 /// One control message as it travels: a kind code plus fixed fields whose meaning depends on
@@ -450,10 +451,10 @@ pub struct ControlMsg {
     pub pid: u32,
     /// Join: the actor's config fingerprint; Refuse: the learner's.
     pub fingerprint: u64,
-    /// Heartbeat: policy version; Leave: batches delivered; Scale: target actors; Accept: run
-    /// seed; Refuse: reason code.
+    /// Heartbeat: policy version; Leave: batches delivered; Scale, ScaleAnswer: target actors;
+    /// Accept: run seed; Refuse: reason code.
     pub a: u64,
-    /// Heartbeat: environment steps so far; Leave: rows delivered.
+    /// Heartbeat: environment steps so far; Leave: rows delivered; ScaleAnswer: 1 if accepted.
     pub b: u64,
     /// Heartbeat: batches delivered so far; Leave: rows the actor could not deliver.
     pub c: u64,
@@ -462,8 +463,8 @@ pub struct ControlMsg {
 }
 
 /// The decoded control messages. Actor -> learner: `Join`, `Leave`, `Heartbeat`; `uavnes
-/// scale` -> learner: `Scale`; learner -> actors: `Accept`, `Refuse`, `Shutdown` (all) and
-/// `Stop` (one actor).
+/// scale` -> learner: `Scale`, answered with `ScaleAnswer`; learner -> actors: `Accept`,
+/// `Refuse`, `Shutdown` (all) and `Stop` (one actor).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Control {
     /// `actor_id` [`ANY_ACTOR`]: assign me a free id.
@@ -488,8 +489,19 @@ pub enum Control {
         env_steps: u64,
         batches_delivered: u64,
     },
+    /// `pid`: the requesting process, which the answer is addressed to.
     Scale {
         target_actors: u32,
+        pid: u32,
+    },
+    /// The learner took a `Scale` of `pid`: it now heads for `target_actors` (the request capped
+    /// at `ipc.max_actors`), or declined (`accepted` false: it spawns no actors, or shared
+    /// memory is short; its own output says which). The requester keeps its publisher until
+    /// this arrives: iceoryx2 drops samples of a publisher that left before they were read.
+    ScaleAnswer {
+        pid: u32,
+        target_actors: u32,
+        accepted: bool,
     },
     Shutdown,
     /// Ask one actor to leave (scaling down).
@@ -558,9 +570,20 @@ impl From<Control> for ControlMsg {
                 m.b = env_steps;
                 m.c = batches_delivered;
             }
-            Control::Scale { target_actors } => {
+            Control::Scale { target_actors, pid } => {
                 m.kind = kind::SCALE;
+                m.pid = pid;
                 m.a = u64::from(target_actors);
+            }
+            Control::ScaleAnswer {
+                pid,
+                target_actors,
+                accepted,
+            } => {
+                m.kind = kind::SCALE_ANSWER;
+                m.pid = pid;
+                m.a = u64::from(target_actors);
+                m.b = u64::from(accepted);
             }
             Control::Shutdown => m.kind = kind::SHUTDOWN,
             Control::Stop { actor_id } => {
@@ -634,6 +657,20 @@ impl ControlMsg {
                 }
                 return Ok(Control::Scale {
                     target_actors: self.a as u32,
+                    pid: self.pid,
+                });
+            }
+            kind::SCALE_ANSWER => {
+                if self.a > MAX_ACTORS as u64 {
+                    return Err(HeaderError::TargetActors {
+                        got: self.a.min(u64::from(u32::MAX)) as u32,
+                        max: MAX_ACTORS,
+                    });
+                }
+                return Ok(Control::ScaleAnswer {
+                    pid: self.pid,
+                    target_actors: self.a as u32,
+                    accepted: self.b != 0,
                 });
             }
             kind::SHUTDOWN => return Ok(Control::Shutdown),
@@ -837,7 +874,20 @@ mod tests {
                 env_steps: 1000,
                 batches_delivered: 31,
             },
-            Control::Scale { target_actors: 16 },
+            Control::Scale {
+                target_actors: 16,
+                pid: 7,
+            },
+            Control::ScaleAnswer {
+                pid: 7,
+                target_actors: 16,
+                accepted: true,
+            },
+            Control::ScaleAnswer {
+                pid: 8,
+                target_actors: 2,
+                accepted: false,
+            },
             Control::Shutdown,
             Control::Stop { actor_id: 3 },
             Control::Accept {
@@ -861,7 +911,10 @@ mod tests {
         let mut m = ControlMsg::from(Control::Stop { actor_id: 1 });
         m.actor_id = 16;
         assert!(matches!(m.decode(), Err(HeaderError::ActorId { .. })));
-        let m = ControlMsg::from(Control::Scale { target_actors: 17 });
+        let m = ControlMsg::from(Control::Scale {
+            target_actors: 17,
+            pid: 1,
+        });
         assert!(matches!(m.decode(), Err(HeaderError::TargetActors { .. })));
     }
 }
