@@ -1,37 +1,35 @@
-//! The decentralised policies of one actor process: N actor networks, forward only, loaded from
-//! the flat parameters the learner publishes (agent after agent).
+//! The decentralised policies of one actor process: the actor networks, forward only, loaded
+//! from the flat parameters the learner publishes (network after network: one per agent, or
+//! the one all agents share, as the [`ActorMap`] says).
 
+use uavnes_shared::ActorMap;
 use uavnes_shared::nn::{Mlp, MlpShape, NnError, Scratch};
 
 pub struct ActorNets {
     nets: Vec<Mlp>,
+    map: ActorMap,
+    /// One per agent, so agents that share a network never share a forward's scratch.
     scratch: Vec<Scratch>,
     version: u64,
 }
 
 impl ActorNets {
-    /// N networks of `shape`, parameters from `params` (N × n_params).
+    /// `map.n_nets()` networks of `shape`, parameters from `params` (n_nets × n_params).
     pub fn from_flat(
         shape: &MlpShape,
-        n_agents: usize,
+        map: ActorMap,
         params: &[f32],
         version: u64,
     ) -> Result<ActorNets, NnError> {
-        let per = shape.n_params();
-        if params.len() != per * n_agents {
-            return Err(NnError::ParamCount {
-                sizes: shape.sizes.clone(),
-                expected: per * n_agents,
-                got: params.len(),
-            });
-        }
+        check_len(shape, map, params)?;
         let nets = params
-            .chunks_exact(per)
+            .chunks_exact(shape.n_params())
             .map(|p| Mlp::from_params(shape.clone(), p.to_vec()))
             .collect::<Result<Vec<_>, _>>()?;
-        let scratch = (0..n_agents).map(|_| Scratch::new(shape)).collect();
+        let scratch = (0..map.n_agents).map(|_| Scratch::new(shape)).collect();
         Ok(ActorNets {
             nets,
+            map,
             scratch,
             version,
         })
@@ -39,15 +37,9 @@ impl ActorNets {
 
     /// Swaps in new parameters without allocating; refuses a wrong length.
     pub fn set_flat(&mut self, params: &[f32], version: u64) -> Result<(), NnError> {
-        let per = self.nets[0].n_params();
-        if params.len() != per * self.nets.len() {
-            let shape = self.nets[0].shape();
-            return Err(NnError::ParamCount {
-                sizes: shape.sizes.clone(),
-                expected: per * self.nets.len(),
-                got: params.len(),
-            });
-        }
+        let shape = self.nets[0].shape();
+        check_len(shape, self.map, params)?;
+        let per = shape.n_params();
         for (net, p) in self.nets.iter_mut().zip(params.chunks_exact(per)) {
             net.params_mut().copy_from_slice(p);
         }
@@ -60,13 +52,25 @@ impl ActorNets {
     }
 
     pub fn n_agents(&self) -> usize {
-        self.nets.len()
+        self.map.n_agents
     }
 
-    /// a_i = μ_i(o_i) ∈ [−1, 1]³.
+    /// a_i = μ_i(o_i) ∈ [−1, 1]³, μ_i the network agent i acts with.
     pub fn act(&mut self, agent: usize, obs: &[f32], out: &mut [f32]) {
-        self.nets[agent].forward_one(obs, &mut self.scratch[agent], out);
+        self.nets[self.map.net(agent)].forward_one(obs, &mut self.scratch[agent], out);
     }
+}
+
+fn check_len(shape: &MlpShape, map: ActorMap, params: &[f32]) -> Result<(), NnError> {
+    let expected = map.n_params(shape);
+    if params.len() != expected {
+        return Err(NnError::ParamCount {
+            sizes: shape.sizes.clone(),
+            expected,
+            got: params.len(),
+        });
+    }
+    Ok(())
 }
 
 /// The trained policy as an evaluation `Policy`: each UAV acts on its own observation only

@@ -57,8 +57,8 @@ fn bench(c: &mut Criterion) {
                 probabilities: vec![1.0 / b as f64; b],
             };
             let mut pr = Vec::new();
-            let a = m.agents[0].actor.shape().sizes.clone();
-            let q = m.agents[0].critic.shape().sizes.clone();
+            let a = m.actors[0].net.shape().sizes.clone();
+            let q = m.critics[0].net.shape().sizes.clone();
             let flops = update_flops(&a, &q, dims.n_uavs, b);
             let name = format!("maddpg_update/{critic_input}/batch_{b}");
             let mut elapsed = std::time::Duration::ZERO;

@@ -25,7 +25,7 @@ use uavnes_shared::wire::{
     self, Control, ControlClient, EpisodeRecord, MAX_EPISODES_PER_BATCH, NodeRole, Recv,
     RefuseReason, RunId, TransitionPublisher, WeightsSubscriber, WireError, WireParams,
 };
-use uavnes_shared::{Config, Dims, RowLayout};
+use uavnes_shared::{ActorMap, Config, Dims, RowLayout};
 
 use crate::maddpg::actor_shape;
 use crate::signals;
@@ -124,8 +124,8 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let fp = params.fingerprint;
     let layout = RowLayout::new(Dims::from_config(cfg));
     let shape = actor_shape(cfg, layout.dims.obs);
-    let n_agents = layout.dims.n_uavs;
-    let n_params = shape.n_params() * n_agents;
+    let map = ActorMap::from_config(cfg);
+    let n_params = map.n_params(&shape);
     // The learner answers within one iteration; allow for a slow update or a busy machine.
     let timeout = params.control_timeout.max(Duration::from_secs(5)) * 2;
     if !supervisor::learner_alive(run)? {
@@ -172,7 +172,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     tx.wait_connected(timeout)?;
     let first = weights.wait_for_version(1, timeout, |h, p| {
         (
-            ActorNets::from_flat(&shape, n_agents, p, h.version),
+            ActorNets::from_flat(&shape, map, p, h.version),
             h.explore != 0,
         )
     })?;

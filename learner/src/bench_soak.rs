@@ -163,7 +163,7 @@ pub fn run(
     write_atomic(&config_path, config.to_toml().as_bytes())?;
     let mut learner = Learner::new(config.clone(), spec.seed, run_dir.to_path_buf())?;
     let params = WireParams::from_config(config);
-    let n_params = learner.actor_shape().n_params() * learner.layout.dims.n_uavs;
+    let n_params = learner.maddpg.actor_params_len();
     let most = spec.actors + spec.extra;
     anyhow::ensure!(
         most <= config.ipc.max_actors,

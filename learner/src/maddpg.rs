@@ -3,7 +3,9 @@
 //!
 //! For each UAV i: an actor μ_i(o_i) → a_i ∈ [−1, 1]³ (tanh head) that sees only its own
 //! observation, and a critic Q_i(s, a_1, …, a_N) that sees the global state (or, as a setting, the
-//! joint observations o_1..o_N) and every action.
+//! joint observations o_1..o_N) and every action. With `maddpg.share_actor` every μ_i is one
+//! network μ (parameter sharing: the UAVs are alike and o_i is agent-relative); the
+//! [`ActorMap`] says which network agent i acts with, and every step below goes through it.
 //! One update, on a batch B drawn from the joint prioritized replay:
 //!
 //! 1. a'_j = μ'_j(o'_j) for every j (target actors);
@@ -13,19 +15,23 @@
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
 //!    when `action_l2` > 0), the other agents' actions from the batch, through the just-updated
 //!    critic;
-//! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ';
+//! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ'. A shared μ
+//!    takes the mean of its N agents' ∇J_i, then one clip and one Adam step: the mean, not the
+//!    sum, so `actor_grad_clip` and `action_l2` keep the scale they have for one agent's loss
+//!    (Adam itself is blind to the factor; the clip is not);
 //! 6. new priority of each row: max_i |δ_i| + ε (or the mean over i, a setting).
 
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
+use uavnes_shared::ActorMap;
 use uavnes_shared::config::{Config, CriticInput, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
+use uavnes_shared::transition::RowLayout;
 
 /// Bound of the uniform init of both heads.
 const HEAD_INIT: f32 = 3e-3;
-use uavnes_shared::transition::RowLayout;
 
 /// The hyperparameters of the update, each named once (config `[maddpg]`).
 #[derive(Debug, Clone, PartialEq)]
@@ -85,15 +91,28 @@ pub fn critic_shape(c: &Config, critic_input: usize) -> MlpShape {
     }
 }
 
-/// One UAV's networks and optimisers.
+/// One trained network (an actor μ or a critic Q), its Polyak target and its optimiser.
 #[derive(Debug, Clone)]
-pub struct Agent {
-    pub actor: Mlp,
-    pub actor_target: Mlp,
-    pub critic: Mlp,
-    pub critic_target: Mlp,
-    pub actor_opt: Adam,
-    pub critic_opt: Adam,
+pub struct TrainedNet {
+    pub net: Mlp,
+    pub target: Mlp,
+    pub opt: Adam,
+}
+
+impl TrainedNet {
+    fn new(net: Mlp, lr: f64) -> TrainedNet {
+        TrainedNet {
+            opt: Adam::new(net.n_params(), lr as f32),
+            target: net.clone(),
+            net,
+        }
+    }
+
+    /// One clipped Adam step on `grad`.
+    fn step(&mut self, grad: &mut [f32], clip: f32) {
+        clip_grad_norm(grad, clip);
+        self.opt.step(self.net.params_mut(), grad);
+    }
 }
 
 /// Losses of one update, per agent.
@@ -127,7 +146,12 @@ pub enum UpdateError {
 pub struct Maddpg {
     pub layout: RowLayout,
     pub hyper: Hyper,
-    pub agents: Vec<Agent>,
+    /// Which of `actors` each agent acts with.
+    pub actor_map: ActorMap,
+    /// The actor networks, `actor_map.n_nets()` of them.
+    pub actors: Vec<TrainedNet>,
+    /// Q_i, one per agent.
+    pub critics: Vec<TrainedNet>,
     pub updates: u64,
     buf: Buffers,
 }
@@ -149,6 +173,8 @@ struct Buffers {
     d_a: Vec<f32>,
     td_abs: Vec<Vec<f32>>,
     grad: Vec<f32>,
+    /// ∂J/∂θ of each actor network, summed over the agents acting with it.
+    actor_grads: Vec<Vec<f32>>,
     actor_cache: Cache,
     critic_cache: Cache,
 }
@@ -157,63 +183,72 @@ impl Maddpg {
     pub fn new(c: &Config, layout: RowLayout, rng: &mut impl Rng) -> Maddpg {
         let d = layout.dims;
         let hyper = Hyper::from_config(c);
-        let agents = (0..d.n_uavs)
-            .map(|_| {
-                // DDPG's head init (Lillicrap et al. 2016, §7): first actions near mid-range,
-                // tanh unsaturated, first Q estimates near 0.
+        let actor_map = ActorMap::from_config(c);
+        let (mut actors, mut critics) = (Vec::new(), Vec::new());
+        // Agent after agent, actor (when it is a new network) then critic: one draw order
+        // from `rng` whether or not the actor is shared.
+        for i in 0..d.n_uavs {
+            // DDPG's head init (Lillicrap et al. 2016, §7): first actions near mid-range,
+            // tanh unsaturated, first Q estimates near 0.
+            if actor_map.net(i) == actors.len() {
                 let actor =
                     Mlp::with_head_init(actor_shape(c, d.obs), HeadInit::Uniform(HEAD_INIT), rng);
-                let critic = Mlp::with_head_init(
-                    critic_shape(c, d.critic_input(c.maddpg.critic_input)),
-                    HeadInit::Uniform(HEAD_INIT),
-                    rng,
-                );
-                Agent {
-                    actor_opt: Adam::new(actor.n_params(), hyper.actor_lr as f32),
-                    critic_opt: Adam::new(critic.n_params(), hyper.critic_lr as f32),
-                    actor_target: actor.clone(),
-                    critic_target: critic.clone(),
-                    actor,
-                    critic,
-                }
-            })
-            .collect();
+                actors.push(TrainedNet::new(actor, hyper.actor_lr));
+            }
+            let critic = Mlp::with_head_init(
+                critic_shape(c, d.critic_input(c.maddpg.critic_input)),
+                HeadInit::Uniform(HEAD_INIT),
+                rng,
+            );
+            critics.push(TrainedNet::new(critic, hyper.critic_lr));
+        }
         Maddpg {
             layout,
             hyper,
-            agents,
+            actor_map,
+            actors,
+            critics,
             updates: 0,
             buf: Buffers::default(),
         }
     }
 
     pub fn n_agents(&self) -> usize {
-        self.agents.len()
+        self.critics.len()
+    }
+
+    /// The actor agent `agent` acts with.
+    pub fn actor_of(&self, agent: usize) -> &TrainedNet {
+        &self.actors[self.actor_map.net(agent)]
     }
 
     /// Sets the learning rates (the schedule's value for the current episode).
     pub fn set_learning_rates(&mut self, actor_lr: f64, critic_lr: f64) {
-        for a in &mut self.agents {
-            a.actor_opt.set_lr(actor_lr as f32);
-            a.critic_opt.set_lr(critic_lr as f32);
+        for a in &mut self.actors {
+            a.opt.set_lr(actor_lr as f32);
+        }
+        for c in &mut self.critics {
+            c.opt.set_lr(critic_lr as f32);
         }
     }
 
-    /// Parameters of every actor, agent after agent: what the weights service carries.
+    /// Parameters of every actor network, network after network (one, when shared): what the
+    /// weights service carries.
     pub fn actor_params(&self, out: &mut Vec<f32>) {
         out.clear();
-        for a in &self.agents {
-            out.extend_from_slice(a.actor.params());
+        for a in &self.actors {
+            out.extend_from_slice(a.net.params());
         }
     }
 
     pub fn actor_params_len(&self) -> usize {
-        self.agents.iter().map(|a| a.actor.n_params()).sum()
+        self.actors.iter().map(|a| a.net.n_params()).sum()
     }
 
     /// One MADDPG update on `batch`; writes each row's new priority (|δ| + ε, before α) into
-    /// `priorities`. Refuses a batch that produced a non-finite loss, leaving every network
-    /// and optimiser as it was before the failing agent's step.
+    /// `priorities`. Refuses a batch that produced a non-finite loss, leaving the actors and
+    /// the failing agent's critic (and those after it) as they were; earlier critics have
+    /// stepped (the caller's [`crate::train::health`] restores them).
     pub fn update(
         &mut self,
         batch: &SampleBatch,
@@ -265,23 +300,28 @@ impl Maddpg {
             }
         }
         // 1. Target actions a'_j = μ'_j(o'_j) into x_next.
-        for (j, agent) in self.agents.iter().enumerate() {
-            let a_next = agent
-                .actor_target
-                .forward(&buf.next_obs[j], b, &mut buf.actor_cache);
+        for j in 0..n {
+            let a_next = self.actors[self.actor_map.net(j)].target.forward(
+                &buf.next_obs[j],
+                b,
+                &mut buf.actor_cache,
+            );
             for r in 0..b {
                 let at = r * xw + a_at + j * ACTION_DIM;
                 buf.x_next[at..at + ACTION_DIM]
                     .copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
             }
         }
+        buf.actor_grads.resize_with(self.actors.len(), Vec::new);
+        for (g, a) in buf.actor_grads.iter_mut().zip(&self.actors) {
+            g.clear();
+            g.resize(a.net.n_params(), 0.0);
+        }
         let mut stats = UpdateStats::default();
         let update = self.updates;
-        for (i, agent) in self.agents.iter_mut().enumerate() {
+        for (i, critic) in self.critics.iter_mut().enumerate() {
             // 2. y_i = r_i + γ Q'_i(s', a').
-            let q_next = agent
-                .critic_target
-                .forward(&buf.x_next, b, &mut buf.critic_cache);
+            let q_next = critic.target.forward(&buf.x_next, b, &mut buf.critic_cache);
             buf.y.clear();
             buf.y.extend(
                 buf.rewards[i]
@@ -290,7 +330,7 @@ impl Maddpg {
                     .map(|(r, q)| r + self.hyper.gamma * q),
             );
             // 3. Weighted squared TD error; dL/dQ = 2 w δ / B.
-            let q = agent.critic.forward(&buf.x, b, &mut buf.critic_cache);
+            let q = critic.net.forward(&buf.x, b, &mut buf.critic_cache);
             buf.d_q.clear();
             let mut loss = 0.0f32;
             let mut q_sum = 0.0f32;
@@ -308,21 +348,22 @@ impl Maddpg {
                     update,
                 });
             }
-            descend(
-                &mut agent.critic,
-                &mut agent.critic_opt,
-                &mut buf.critic_cache,
-                &buf.d_q,
-                &mut buf.grad,
-                self.hyper.critic_grad_clip,
-            );
+            buf.grad.clear();
+            buf.grad.resize(critic.net.n_params(), 0.0);
+            critic
+                .net
+                .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
+            critic.step(&mut buf.grad, self.hyper.critic_grad_clip);
             stats.critic_loss.push(loss);
             stats.q_mean.push(q_sum / b as f32);
 
-            // 4. Actor: replace a_i in x by μ_i(o_i), ascend Q_i.
+            // 4. Actor: replace a_i in x by μ_i(o_i), ascend Q_i; ∇J_i is added to the
+            //    gradient of agent i's actor network, stepped after every agent (5).
+            let k = self.actor_map.net(i);
+            let actor = &self.actors[k].net;
             buf.a_new.clear();
             buf.a_new
-                .extend_from_slice(agent.actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
+                .extend_from_slice(actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
             let a_cols = a_at + i * ACTION_DIM..a_at + (i + 1) * ACTION_DIM;
             buf.x_pi.clear();
             buf.x_pi.extend_from_slice(&buf.x);
@@ -331,7 +372,7 @@ impl Maddpg {
                 buf.x_pi[at..at + ACTION_DIM]
                     .copy_from_slice(&buf.a_new[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
             }
-            let q_pi = agent.critic.forward(&buf.x_pi, b, &mut buf.critic_cache);
+            let q_pi = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
             if !actor_loss.is_finite() {
                 return Err(UpdateError::NonFinite {
@@ -343,8 +384,8 @@ impl Maddpg {
             buf.d_q.clear();
             buf.d_q.resize(b, -1.0 / b as f32);
             buf.d_a.resize(b * ACTION_DIM, 0.0);
-            agent
-                .critic
+            critic
+                .net
                 .backward_input(&mut buf.critic_cache, &buf.d_q, a_cols, &mut buf.d_a);
             // + λ·(1/B)Σ‖a_i‖²: d/da = 2λa/B.
             if self.hyper.action_l2 > 0.0 {
@@ -353,28 +394,23 @@ impl Maddpg {
                     *d += k * a;
                 }
             }
-            descend(
-                &mut agent.actor,
-                &mut agent.actor_opt,
+            actor.backward(
                 &mut buf.actor_cache,
                 &buf.d_a,
-                &mut buf.grad,
-                self.hyper.actor_grad_clip,
+                &mut buf.actor_grads[k],
+                None,
             );
             stats.actor_loss.push(actor_loss);
         }
-        // 5. Polyak targets.
-        for agent in &mut self.agents {
-            polyak(
-                agent.actor_target.params_mut(),
-                agent.actor.params(),
-                self.hyper.tau,
-            );
-            polyak(
-                agent.critic_target.params_mut(),
-                agent.critic.params(),
-                self.hyper.tau,
-            );
+        // 5. Each actor network steps once, on the mean gradient of the agents acting with it.
+        let mean = 1.0 / self.actor_map.agents_per_net() as f32;
+        for (actor, grad) in self.actors.iter_mut().zip(&mut buf.actor_grads) {
+            grad.iter_mut().for_each(|g| *g *= mean);
+            actor.step(grad, self.hyper.actor_grad_clip);
+        }
+        // Polyak targets.
+        for t in self.actors.iter_mut().chain(&mut self.critics) {
+            polyak(t.target.params_mut(), t.net.params(), self.hyper.tau);
         }
         // 6. Priorities.
         priorities.clear();
@@ -390,23 +426,6 @@ impl Maddpg {
     }
 }
 
-/// One optimiser step of `net` on dL/dy = `d_out` through the forward held in `cache`:
-/// backward, clip the gradient norm, Adam.
-fn descend(
-    net: &mut Mlp,
-    opt: &mut Adam,
-    cache: &mut Cache,
-    d_out: &[f32],
-    grad: &mut Vec<f32>,
-    clip: f32,
-) {
-    grad.clear();
-    grad.resize(net.n_params(), 0.0);
-    net.backward(cache, d_out, grad, None);
-    clip_grad_norm(grad, clip);
-    opt.step(net.params_mut(), grad);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -414,11 +433,8 @@ mod tests {
     use uavnes_shared::Dims;
     use uavnes_shared::config::ConfigBuilder;
 
-    /// Mean |μ_0(o)| after `updates` updates on rows whose reward is −‖a_0‖² (so the critic
-    /// learns that small actions pay) or 0, with the given action penalty. γ = 0, so Q_0 is the
-    /// reward itself and the actor can follow it as soon as the critic has learnt it.
-    fn mean_abs_action(reward_pulls_to_zero: bool, action_l2: f64, updates: usize) -> f32 {
-        let c = ConfigBuilder::new()
+    fn small(action_l2: f64, share_actor: bool) -> Config {
+        ConfigBuilder::new()
             .set("users.count=10")
             .set("maddpg.gamma=0.0")
             .set("layout.rings=0")
@@ -426,14 +442,52 @@ mod tests {
             .set("maddpg.critic_hidden=[32]")
             .set("maddpg.actor_lr=1e-3")
             .set(&format!("maddpg.action_l2={action_l2}"))
+            .set(&format!("maddpg.share_actor={share_actor}"))
             .build()
-            .unwrap();
+            .unwrap()
+    }
+
+    /// `b` rows of uniform values in [−1, 1), every agent's reward `reward(row)`.
+    fn random_batch(
+        l: &RowLayout,
+        rng: &mut impl Rng,
+        b: usize,
+        reward: impl Fn(&[f32]) -> f32,
+    ) -> SampleBatch {
+        let mut batch = SampleBatch::default();
+        for _ in 0..b {
+            let mut row: Vec<f32> = (0..l.len)
+                .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+                .collect();
+            let r = reward(&row);
+            for i in 0..l.dims.n_uavs {
+                row[l.reward.start + i] = r;
+            }
+            batch.rows.extend(row);
+        }
+        batch.weights = vec![1.0; b];
+        batch.indices = vec![0; b];
+        batch.keys = vec![0; b];
+        batch.probabilities = vec![1.0 / b as f64; b];
+        batch
+    }
+
+    /// Mean |μ_0(o)| after `updates` updates on rows whose reward is −‖a_0‖² (so the critic
+    /// learns that small actions pay) or 0, with the given action penalty. γ = 0, so Q_0 is the
+    /// reward itself and the actor can follow it as soon as the critic has learnt it.
+    fn mean_abs_action(
+        reward_pulls_to_zero: bool,
+        action_l2: f64,
+        share_actor: bool,
+        updates: usize,
+    ) -> f32 {
+        let c = small(action_l2, share_actor);
         let l = RowLayout::new(Dims::from_config(&c));
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
         let mut m = Maddpg::new(&c, l.clone(), &mut rng);
         // Start the actor far from zero actions: every weight ×20.
-        m.agents[0]
-            .actor
+        m.actors[0]
+            .net
             .params_mut()
             .iter_mut()
             .for_each(|p| *p *= 20.0);
@@ -441,46 +495,91 @@ mod tests {
         let mut batch = SampleBatch::default();
         let mut pr = Vec::new();
         for _ in 0..updates {
-            batch.rows.clear();
-            for _ in 0..b {
-                let mut row: Vec<f32> = (0..l.len)
-                    .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-                    .collect();
+            batch = random_batch(&l, &mut rng, b, |row| {
                 let a0: f32 = row[l.agent_action(0)].iter().map(|x| x * x).sum();
-                for i in 0..l.dims.n_uavs {
-                    row[l.reward.start + i] = if reward_pulls_to_zero { -a0 } else { 0.0 };
-                }
-                batch.rows.extend(row);
-            }
-            batch.weights = vec![1.0; b];
-            batch.indices = vec![0; b];
-            batch.keys = vec![0; b];
-            batch.probabilities = vec![1.0 / b as f64; b];
+                if reward_pulls_to_zero { -a0 } else { 0.0 }
+            });
             m.update(&batch, &mut pr).unwrap();
         }
-        let mut sc = uavnes_shared::nn::Scratch::new(m.agents[0].actor.shape());
+        let mut sc = uavnes_shared::nn::Scratch::new(m.actor_of(0).net.shape());
         let mut out = [0f32; 3];
         let mut sum = 0.0;
         for r in batch.rows.chunks(l.len) {
-            m.agents[0]
-                .actor
+            m.actor_of(0)
+                .net
                 .forward_one(&r[l.agent_obs(0)], &mut sc, &mut out);
             sum += out.iter().map(|x| x.abs()).sum::<f32>() / 3.0;
         }
         sum / b as f32
     }
 
+    /// Every agent's action on one o (as the actor process computes it from the published
+    /// parameters), before and after 5 updates on random rows; and the number of networks.
+    fn actions_on_one_observation(share_actor: bool) -> (usize, Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let c = small(0.0, share_actor);
+        let l = RowLayout::new(Dims::from_config(&c));
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+        let o: Vec<f32> = (0..l.dims.obs)
+            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+            .collect();
+        let act_all = |m: &Maddpg| {
+            let mut p = Vec::new();
+            m.actor_params(&mut p);
+            let shape = actor_shape(&c, l.dims.obs);
+            assert_eq!(p.len(), m.actor_map.n_params(&shape));
+            let mut nets = uavnes_actor::ActorNets::from_flat(&shape, m.actor_map, &p, 1).unwrap();
+            (0..l.dims.n_uavs)
+                .map(|i| {
+                    let mut a = [0f32; 3];
+                    nets.act(i, &o, &mut a);
+                    a
+                })
+                .collect::<Vec<_>>()
+        };
+        let before = act_all(&m);
+        let mut pr = Vec::new();
+        for _ in 0..5 {
+            let batch = random_batch(&l, &mut rng, 32, |row| -row[l.agent_action(1)][0]);
+            m.update(&batch, &mut pr).unwrap();
+        }
+        (m.actors.len(), before, act_all(&m))
+    }
+
+    #[test]
+    fn a_shared_actor_is_one_network_that_every_agent_acts_with() {
+        let (nets, before, after) = actions_on_one_observation(true);
+        let n = after.len();
+        assert!(n >= 2, "needs several agents");
+        assert_eq!(nets, 1);
+        assert_ne!(after[0], before[0], "the updates did not move the actor");
+        for i in 1..n {
+            assert_eq!(before[i], before[0], "agent {i} before the updates");
+            assert_eq!(after[i], after[0], "agent {i} after the updates");
+        }
+        // The same setup with one actor per agent gives the agents their own actions.
+        let (nets, before, after) = actions_on_one_observation(false);
+        assert_eq!(nets, n);
+        assert!(before[1..].iter().all(|a| *a != before[0]), "{before:?}");
+        assert!(after[1..].iter().all(|a| *a != after[0]), "{after:?}");
+    }
+
     #[test]
     fn actor_follows_the_critic_towards_better_actions() {
-        let before = mean_abs_action(true, 0.0, 1);
-        let after = mean_abs_action(true, 0.0, 3000);
-        assert!(after < 0.5 * before, "mean |a| {before} → {after}");
+        for share in [false, true] {
+            let before = mean_abs_action(true, 0.0, share, 1);
+            let after = mean_abs_action(true, 0.0, share, 3000);
+            assert!(
+                after < 0.5 * before,
+                "share_actor {share}: mean |a| {before} → {after}"
+            );
+        }
     }
 
     #[test]
     fn action_penalty_pulls_actions_to_zero_without_reward() {
-        let without = mean_abs_action(false, 0.0, 1000);
-        let with = mean_abs_action(false, 1.0, 1000);
+        let without = mean_abs_action(false, 0.0, false, 1000);
+        let with = mean_abs_action(false, 1.0, false, 1000);
         assert!(
             with < 0.5 * without,
             "mean |a| without penalty {without}, with {with}"

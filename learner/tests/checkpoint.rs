@@ -50,6 +50,36 @@ fn train(c: &Config, dir: &std::path::Path, episodes: u64) -> Learner {
     l
 }
 
+fn bits(x: &[f32]) -> Vec<u32> {
+    x.iter().map(|v| v.to_bits()).collect()
+}
+
+/// Every actor and critic, target, Adam moment and step count of `a` and `b`, bit for bit.
+fn assert_bit_identical(a: &Learner, b: &Learner) {
+    let (ma, mb) = (&a.maddpg, &b.maddpg);
+    assert_eq!(ma.actor_map, mb.actor_map);
+    assert_eq!(ma.actors.len(), mb.actors.len());
+    assert_eq!(ma.critics.len(), mb.critics.len());
+    let nets = |m: &'static str,
+                x: &uavnes_learner::maddpg::TrainedNet,
+                y: &uavnes_learner::maddpg::TrainedNet| {
+        assert_eq!(bits(x.net.params()), bits(y.net.params()), "{m}");
+        assert_eq!(
+            bits(x.target.params()),
+            bits(y.target.params()),
+            "{m} target"
+        );
+        assert_eq!(x.opt.moments(), y.opt.moments(), "{m} Adam moments");
+        assert_eq!(x.opt.step_count(), y.opt.step_count(), "{m} Adam steps");
+    };
+    for (x, y) in ma.actors.iter().zip(&mb.actors) {
+        nets("actor", x, y);
+    }
+    for (x, y) in ma.critics.iter().zip(&mb.critics) {
+        nets("critic", x, y);
+    }
+}
+
 #[test]
 fn checkpoint_round_trip_is_bit_identical_and_keeps_counters() {
     let c = tiny();
@@ -58,23 +88,7 @@ fn checkpoint_round_trip_is_bit_identical_and_keeps_counters() {
     let mut fresh = Learner::new(c.clone(), 99, dir.clone()).unwrap();
     checkpoint::load(&dir, &mut fresh).unwrap();
     assert_eq!(fresh.counters, l.counters);
-    for (a, b) in l.maddpg.agents.iter().zip(&fresh.maddpg.agents) {
-        for (x, y) in [
-            (&a.actor, &b.actor),
-            (&a.critic, &b.critic),
-            (&a.actor_target, &b.actor_target),
-            (&a.critic_target, &b.critic_target),
-        ] {
-            assert!(
-                x.params()
-                    .iter()
-                    .zip(y.params())
-                    .all(|(p, q)| p.to_bits() == q.to_bits())
-            );
-        }
-        assert_eq!(a.critic_opt.moments(), b.critic_opt.moments());
-        assert_eq!(a.actor_opt.step_count(), b.actor_opt.step_count());
-    }
+    assert_bit_identical(&l, &fresh);
     // A resumed run continues from the stored counters.
     let mut t = InProcess::start(&c, &fresh.layout, &fresh.actor_shape(), 1, 7);
     let before = fresh.counters;
@@ -121,4 +135,78 @@ fn checkpoint_of_another_config_is_refused() {
         "{e}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn shared(c: &Config, share: bool) -> Config {
+    ConfigBuilder::new()
+        .text("t", &c.to_toml())
+        .set(&format!("maddpg.share_actor={share}"))
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn a_shared_actor_round_trips_once_and_loads_for_every_agent() {
+    let c = shared(&tiny(), true);
+    let dir = tmp_dir("shared");
+    let l = train(&c, &dir, 12);
+    assert!(l.counters.updates > 0, "no update ran");
+    assert_eq!(l.maddpg.actors.len(), 1);
+    let mut fresh = Learner::new(c.clone(), 99, dir.clone()).unwrap();
+    checkpoint::load(&dir, &mut fresh).unwrap();
+    assert_eq!(fresh.counters, l.counters);
+    assert_bit_identical(&l, &fresh);
+    // The file holds the one actor once, under its own name, and a critic per agent.
+    let blob = std::fs::read(dir.join(checkpoint::MODEL_FILE)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&blob).unwrap();
+    let names: Vec<String> = st.names().into_iter().map(String::from).collect();
+    assert!(
+        names.iter().any(|n| n == "shared.actor.0.weight"),
+        "{names:?}"
+    );
+    assert!(
+        names.iter().any(|n| n == "shared.actor_adam.exp_avg"),
+        "{names:?}"
+    );
+    assert!(
+        !names
+            .iter()
+            .any(|n| n.starts_with("agents.") && n.contains(".actor")),
+        "{names:?}"
+    );
+    for i in 0..l.layout.dims.n_uavs {
+        assert!(
+            names.contains(&format!("agents.{i}.critic.0.weight")),
+            "{names:?}"
+        );
+    }
+    // `eval --checkpoint` reads the one network and maps every agent to it.
+    let actors = checkpoint::load_actors(&dir).unwrap();
+    assert!(actors.map.shared);
+    let mut p = Vec::new();
+    l.maddpg.actor_params(&mut p);
+    assert_eq!(bits(&actors.params), bits(&p));
+    assert_eq!(actors.params.len(), actors.shape.n_params());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_checkpoint_of_the_other_sharing_setting_is_refused_in_one_line() {
+    for share in [false, true] {
+        let c = shared(&tiny(), share);
+        let dir = tmp_dir(&format!("share-{share}"));
+        train(&c, &dir, 2);
+        let mut l = Learner::new(shared(&c, !share), 1, dir.clone()).unwrap();
+        let e = checkpoint::load(&dir, &mut l).unwrap_err();
+        assert!(
+            matches!(e, checkpoint::CheckpointError::Fingerprint { .. }),
+            "{e}"
+        );
+        let msg = e.to_string();
+        assert!(
+            !msg.contains('\n') && msg.contains("checkpoint was made with config"),
+            "{msg}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -3,7 +3,7 @@
 //! dropped at ingest.
 
 use std::time::Duration;
-use uavnes_learner::maddpg::Agent;
+use uavnes_learner::maddpg::Maddpg;
 use uavnes_learner::train::health::HealthError;
 use uavnes_learner::train::transport::{BatchMeta, Sink, Source, TransportError, WeightsMsg};
 use uavnes_learner::train::{Learner, health};
@@ -68,17 +68,15 @@ fn learner(max_nonfinite: u64, name: &str) -> Learner {
 }
 
 /// Every parameter, target, Adam moment and step count, bit for bit.
-fn fingerprint(agents: &[Agent]) -> Vec<u32> {
+fn fingerprint(m: &Maddpg) -> Vec<u32> {
     let mut out = Vec::new();
-    for a in agents {
-        for net in [&a.actor, &a.actor_target, &a.critic, &a.critic_target] {
+    for t in m.actors.iter().chain(&m.critics) {
+        for net in [&t.net, &t.target] {
             out.extend(net.params().iter().map(|v| v.to_bits()));
         }
-        for opt in [&a.actor_opt, &a.critic_opt] {
-            let (m, v) = opt.moments();
-            out.extend(m.iter().chain(v).map(|v| v.to_bits()));
-            out.push(opt.step_count() as u32);
-        }
+        let (mo, v) = t.opt.moments();
+        out.extend(mo.iter().chain(v).map(|v| v.to_bits()));
+        out.push(t.opt.step_count() as u32);
     }
     out
 }
@@ -91,12 +89,12 @@ fn a_non_finite_loss_of_a_later_agent_leaves_every_network_unchanged() {
     assert_eq!(l.counters.updates, 1);
     // Agent 1's critic outputs ~f32::MAX: its squared TD error overflows. Agent 0 has
     // already stepped when that is seen.
-    *l.maddpg.agents[1].critic.params_mut().last_mut().unwrap() = f32::MAX;
-    let before = fingerprint(&l.maddpg.agents);
+    *l.maddpg.critics[1].net.params_mut().last_mut().unwrap() = f32::MAX;
+    let before = fingerprint(&l.maddpg);
     let updates = l.maddpg.updates;
     assert!(l.update_once().unwrap().is_none(), "update accepted");
     assert_eq!(
-        fingerprint(&l.maddpg.agents),
+        fingerprint(&l.maddpg),
         before,
         "a refused update changed the networks"
     );
@@ -104,7 +102,7 @@ fn a_non_finite_loss_of_a_later_agent_leaves_every_network_unchanged() {
     assert_eq!(l.counters.updates, 1);
     assert_eq!(l.counters.updates_refused, 1);
     // Repaired, training goes on.
-    *l.maddpg.agents[1].critic.params_mut().last_mut().unwrap() = 0.0;
+    *l.maddpg.critics[1].net.params_mut().last_mut().unwrap() = 0.0;
     assert!(l.update_once().unwrap().is_some());
     assert_eq!(l.counters.updates, 2);
 }
@@ -120,9 +118,9 @@ fn a_non_finite_value_in_the_replay_is_refused_before_any_step() {
         r[l.layout.reward.start] = f32::NAN;
     }
     l.replay.insert(&bad).unwrap();
-    let before = fingerprint(&l.maddpg.agents);
+    let before = fingerprint(&l.maddpg);
     assert!(l.update_once().unwrap().is_none());
-    assert_eq!(fingerprint(&l.maddpg.agents), before);
+    assert_eq!(fingerprint(&l.maddpg), before);
     assert_eq!(l.counters.updates_refused, 1);
     // An infinite observation likewise.
     let mut bad = rows(1024, rl, 3);
@@ -131,14 +129,14 @@ fn a_non_finite_value_in_the_replay_is_refused_before_any_step() {
     }
     l.replay.insert(&bad).unwrap();
     assert!(l.update_once().unwrap().is_none());
-    assert_eq!(fingerprint(&l.maddpg.agents), before);
+    assert_eq!(fingerprint(&l.maddpg), before);
     assert_eq!(l.counters.updates_refused, 2);
 }
 
 #[test]
 fn the_max_nonfinite_th_refusal_stops_with_an_error_naming_the_update() {
     let mut l = learner(3, "stop");
-    *l.maddpg.agents[0].critic.params_mut().last_mut().unwrap() = f32::MAX;
+    *l.maddpg.critics[0].net.params_mut().last_mut().unwrap() = f32::MAX;
     assert!(l.update_once().unwrap().is_none());
     assert!(l.update_once().unwrap().is_none());
     let e = l.update_once().unwrap_err();

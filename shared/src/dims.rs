@@ -1,6 +1,7 @@
 //! The sizes every network, row and wire message is built from, derived once from the config.
 
 use crate::config::{Config, CriticInput};
+use crate::nn::MlpShape;
 
 /// Per-agent action: (v_x, v_y, P).
 pub const ACTION_DIM: usize = 3;
@@ -82,6 +83,52 @@ impl Dims {
     /// The joint action a = (a_1..a_N).
     pub fn joint_action(&self) -> usize {
         self.n_uavs * ACTION_DIM
+    }
+}
+
+/// Which actor network each UAV acts with: its own (networks 0..N), or the one all share
+/// (`maddpg.share_actor`). The flat actor parameters the learner publishes and checkpoints
+/// hold `n_nets()` networks, network after network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ActorMap {
+    pub n_agents: usize,
+    pub shared: bool,
+}
+
+impl ActorMap {
+    pub fn from_config(c: &Config) -> ActorMap {
+        ActorMap {
+            n_agents: c.uav.count as usize,
+            shared: c.maddpg.share_actor,
+        }
+    }
+
+    /// One network per agent: the paper's MADDPG.
+    pub fn per_agent(n_agents: usize) -> ActorMap {
+        ActorMap {
+            n_agents,
+            shared: false,
+        }
+    }
+
+    pub fn n_nets(&self) -> usize {
+        if self.shared { 1 } else { self.n_agents }
+    }
+
+    /// The network agent `agent` acts with.
+    pub fn net(&self, agent: usize) -> usize {
+        if self.shared { 0 } else { agent }
+    }
+
+    /// Length of the flat parameters of every network, each of `shape`.
+    pub fn n_params(&self, shape: &MlpShape) -> usize {
+        shape.n_params() * self.n_nets()
+    }
+
+    /// Agents acting with each network: what a shared network's summed actor gradients are
+    /// divided by.
+    pub fn agents_per_net(&self) -> usize {
+        if self.shared { self.n_agents } else { 1 }
     }
 }
 

@@ -232,7 +232,7 @@ fn train_ipc(
         config.ipc.max_actors
     );
     let params = WireParams::from_config(config);
-    let n_params = learner.actor_shape().n_params() * learner.layout.dims.n_uavs;
+    let n_params = learner.maddpg.actor_params_len();
     supervisor::check_shm_space(&params, n_params, args.actors as usize)?;
     let exe = std::env::current_exe().context("locating this executable to spawn actors")?;
     let config_path = std::path::absolute(run_dir.join("config.toml"))

@@ -1,7 +1,7 @@
 //! Checkpoints: every network, target network and Adam moment in one safetensors file with
-//! PyTorch-style names (`agents.0.critic.1.weight`, shape [out, in]), and the run's state in
-//! JSON (config, fingerprint, counters, schedules). The replay is not saved: a resumed run
-//! refills it (min_size_to_sample).
+//! PyTorch-style names (`agents.0.critic.1.weight`, shape [out, in]; a shared actor is
+//! `shared.actor…`, once), and the run's state in JSON (config, fingerprint, counters,
+//! schedules). The replay is not saved: a resumed run refills it (min_size_to_sample).
 //!
 //! The two files change together: a checkpoint is written whole into `checkpoint.new/` (files
 //! and directory fsynced), then `checkpoint/` becomes `checkpoint.old/`, `checkpoint.new/`
@@ -11,13 +11,14 @@
 
 use super::{Counters, Learner};
 use crate::evaluation_report::{sync_dir, write_synced};
+use crate::maddpg::TrainedNet;
 use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::nn::{Mlp, MlpShape};
-use uavnes_shared::{Config, Dims};
+use uavnes_shared::{ActorMap, Config, Dims};
 
 pub const FORMAT_VERSION: u32 = 1;
 pub const MODEL_FILE: &str = "checkpoint/model.safetensors";
@@ -146,6 +147,37 @@ fn bytes(x: &[f32]) -> Vec<u8> {
     x.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
+/// Tensor prefix of actor network `k`: its agent's, or `shared` for the one all agents share.
+fn actor_prefix(map: ActorMap, k: usize) -> String {
+    if map.shared {
+        "shared".to_string()
+    } else {
+        format!("agents.{k}")
+    }
+}
+
+/// Safetensors entries of a network, its target and its Adam moments under `prefix.name`.
+fn trained_tensors(
+    prefix: &str,
+    name: &str,
+    t: &TrainedNet,
+    out: &mut Vec<(String, Vec<usize>, Vec<u8>)>,
+) {
+    net_tensors(&format!("{prefix}.{name}"), &t.net, out);
+    net_tensors(&format!("{prefix}.{name}_target"), &t.target, out);
+    let (m, v) = t.opt.moments();
+    out.push((
+        format!("{prefix}.{name}_adam.exp_avg"),
+        vec![m.len()],
+        bytes(m),
+    ));
+    out.push((
+        format!("{prefix}.{name}_adam.exp_avg_sq"),
+        vec![v.len()],
+        bytes(v),
+    ));
+}
+
 fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u8>)>) {
     let sizes = &net.shape().sizes;
     for l in 0..sizes.len() - 1 {
@@ -160,33 +192,13 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
 }
 
 pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
+    let m = &learner.maddpg;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (i, a) in learner.maddpg.agents.iter().enumerate() {
-        net_tensors(&format!("agents.{i}.actor"), &a.actor, &mut tensors);
-        net_tensors(
-            &format!("agents.{i}.actor_target"),
-            &a.actor_target,
-            &mut tensors,
-        );
-        net_tensors(&format!("agents.{i}.critic"), &a.critic, &mut tensors);
-        net_tensors(
-            &format!("agents.{i}.critic_target"),
-            &a.critic_target,
-            &mut tensors,
-        );
-        for (name, opt) in [("actor", &a.actor_opt), ("critic", &a.critic_opt)] {
-            let (m, v) = opt.moments();
-            tensors.push((
-                format!("agents.{i}.{name}_adam.exp_avg"),
-                vec![m.len()],
-                bytes(m),
-            ));
-            tensors.push((
-                format!("agents.{i}.{name}_adam.exp_avg_sq"),
-                vec![v.len()],
-                bytes(v),
-            ));
-        }
+    for (k, a) in m.actors.iter().enumerate() {
+        trained_tensors(&actor_prefix(m.actor_map, k), "actor", a, &mut tensors);
+    }
+    for (i, c) in m.critics.iter().enumerate() {
+        trained_tensors(&format!("agents.{i}"), "critic", c, &mut tensors);
     }
     let views: Vec<(String, TensorView<'_>)> = tensors
         .iter()
@@ -198,21 +210,22 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
         })
         .collect();
     let blob = safetensors::serialize(views, None).map_err(std::io::Error::other)?;
-    let a0 = &learner.maddpg.agents[0];
     let state = State {
         format_version: FORMAT_VERSION,
         config_toml: learner.config.to_toml(),
         config_fingerprint: format!("{:016x}", learner.config.fingerprint()),
         run_seed: learner.run_seed,
         counters: learner.counters,
-        adam_steps: learner
-            .maddpg
-            .agents
-            .iter()
-            .map(|a| [a.actor_opt.step_count(), a.critic_opt.step_count()])
+        adam_steps: (0..m.n_agents())
+            .map(|i| {
+                [
+                    m.actor_of(i).opt.step_count(),
+                    m.critics[i].opt.step_count(),
+                ]
+            })
             .collect(),
-        actor_lr: f64::from(a0.actor_opt.lr()),
-        critic_lr: f64::from(a0.critic_opt.lr()),
+        actor_lr: f64::from(m.actors[0].opt.lr()),
+        critic_lr: f64::from(m.critics[0].opt.lr()),
     };
     let state = serde_json::to_string_pretty(&state)?;
     commit(
@@ -292,7 +305,10 @@ pub struct TrainedActors {
     pub run_seed: u64,
     pub dims: Dims,
     pub shape: MlpShape,
-    /// Every agent's actor parameters, agent after agent (as the learner publishes them).
+    /// Which network of `params` each agent acts with.
+    pub map: ActorMap,
+    /// Every actor network's parameters, network after network (as the learner publishes
+    /// them).
     pub params: Vec<f32>,
     pub weights_version: u64,
     pub episodes: u64,
@@ -304,22 +320,20 @@ pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
     let (state, config) = read_run(run_dir)?;
     let dims = Dims::from_config(&config);
     let shape = crate::maddpg::actor_shape(&config, dims.obs);
+    let map = ActorMap::from_config(&config);
     let (p, blob) = read_model(run_dir)?;
     let st = parse_model(&blob, &p)?;
-    let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
-    for i in 0..dims.n_uavs {
-        params.extend(read_net(
-            &st,
-            &format!("agents.{i}.actor"),
-            &shape.sizes,
-            &p,
-        )?);
+    let mut params = Vec::with_capacity(map.n_params(&shape));
+    for k in 0..map.n_nets() {
+        let prefix = format!("{}.actor", actor_prefix(map, k));
+        params.extend(read_net(&st, &prefix, &shape.sizes, &p)?);
     }
     Ok(TrainedActors {
         config,
         run_seed: state.run_seed,
         dims,
         shape,
+        map,
         params,
         weights_version: state.counters.weights_version,
         episodes: state.counters.episodes,
@@ -342,6 +356,25 @@ fn parse_model<'a>(blob: &'a [u8], path: &str) -> Result<SafeTensors<'a>, Checkp
         path: path.to_string(),
         reason: e.to_string(),
     })
+}
+
+/// Reads what [`trained_tensors`] wrote into `t`, its optimiser at `steps` steps.
+fn load_trained(
+    st: &SafeTensors<'_>,
+    prefix: &str,
+    name: &str,
+    t: &mut TrainedNet,
+    steps: u64,
+    lr: f64,
+    path: &str,
+) -> Result<(), CheckpointError> {
+    load_net(st, &format!("{prefix}.{name}"), &mut t.net, path)?;
+    load_net(st, &format!("{prefix}.{name}_target"), &mut t.target, path)?;
+    let n = t.net.n_params();
+    let m = read_f32(st, &format!("{prefix}.{name}_adam.exp_avg"), &[n], path)?;
+    let v = read_f32(st, &format!("{prefix}.{name}_adam.exp_avg_sq"), &[n], path)?;
+    t.opt = Adam::from_state(lr as f32, steps, m, v);
+    Ok(())
 }
 
 fn load_net(
@@ -426,47 +459,23 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
     }
     let (p, blob) = read_model(run_dir)?;
     let st = parse_model(&blob, &p)?;
-    if state.adam_steps.len() != learner.maddpg.agents.len() {
+    let m = &mut learner.maddpg;
+    if state.adam_steps.len() != m.n_agents() {
         return Err(CheckpointError::AgentCount {
             path: run_dir.join(STATE_FILE).display().to_string(),
             found: state.adam_steps.len(),
-            expected: learner.maddpg.agents.len(),
+            expected: m.n_agents(),
         });
     }
-    for (i, a) in learner.maddpg.agents.iter_mut().enumerate() {
-        load_net(&st, &format!("agents.{i}.actor"), &mut a.actor, &p)?;
-        load_net(
-            &st,
-            &format!("agents.{i}.actor_target"),
-            &mut a.actor_target,
-            &p,
-        )?;
-        load_net(&st, &format!("agents.{i}.critic"), &mut a.critic, &p)?;
-        load_net(
-            &st,
-            &format!("agents.{i}.critic_target"),
-            &mut a.critic_target,
-            &p,
-        )?;
-        let [sa, sc] = state.adam_steps[i];
-        let n_a = a.actor.n_params();
-        let n_c = a.critic.n_params();
-        let m = read_f32(&st, &format!("agents.{i}.actor_adam.exp_avg"), &[n_a], &p)?;
-        let v = read_f32(
-            &st,
-            &format!("agents.{i}.actor_adam.exp_avg_sq"),
-            &[n_a],
-            &p,
-        )?;
-        a.actor_opt = Adam::from_state(state.actor_lr as f32, sa, m, v);
-        let m = read_f32(&st, &format!("agents.{i}.critic_adam.exp_avg"), &[n_c], &p)?;
-        let v = read_f32(
-            &st,
-            &format!("agents.{i}.critic_adam.exp_avg_sq"),
-            &[n_c],
-            &p,
-        )?;
-        a.critic_opt = Adam::from_state(state.critic_lr as f32, sc, m, v);
+    // Actor network k's first agent is agent k (shared or not): its step count is k's.
+    let map = m.actor_map;
+    for (k, a) in m.actors.iter_mut().enumerate() {
+        let (steps, lr) = (state.adam_steps[k][0], state.actor_lr);
+        load_trained(&st, &actor_prefix(map, k), "actor", a, steps, lr, &p)?;
+    }
+    for (i, c) in m.critics.iter_mut().enumerate() {
+        let (steps, lr) = (state.adam_steps[i][1], state.critic_lr);
+        load_trained(&st, &format!("agents.{i}"), "critic", c, steps, lr, &p)?;
     }
     learner.counters = state.counters;
     learner.maddpg.updates = state.counters.updates;

@@ -4,11 +4,11 @@
 //!   ([`nonfinite_rows`], [`for_each_finite_run`]).
 //! - An update whose batch, loss, new priorities or new parameters are not finite is refused:
 //!   every network, target and optimiser is restored to what it was before the update (MADDPG
-//!   steps agent after agent, so a loss of agent 2 is seen after agents 0 and 1 stepped).
+//!   steps critic after critic, so a loss of agent 2 is seen after critics 0 and 1 stepped).
 //! - The `train.max_nonfinite`-th refused update stops the run with an error rather than
 //!   training on garbage.
 
-use crate::maddpg::{Agent, Maddpg, UpdateError, UpdateStats};
+use crate::maddpg::{Maddpg, TrainedNet, UpdateError, UpdateStats};
 use crate::replay::SampleBatch;
 use uavnes_shared::nn::Mlp;
 
@@ -43,8 +43,9 @@ pub struct Refusal {
 #[derive(Debug)]
 pub struct Health {
     max: u64,
-    /// The agents as they were before the update in progress (buffers reused).
-    snapshot: Vec<Agent>,
+    /// The actors, then the critics, as they were before the update in progress (buffers
+    /// reused).
+    snapshot: Vec<TrainedNet>,
     snapshot_updates: u64,
 }
 
@@ -82,7 +83,10 @@ impl Health {
                 Ok(stats) => {
                     if !priorities.iter().all(|p| p.is_finite()) {
                         Some("non-finite priority".to_string())
-                    } else if let Some(i) = maddpg.agents.iter().position(|a| !agent_finite(a)) {
+                    } else if let Some(i) = (0..maddpg.n_agents()).position(|i| {
+                        !all_finite(maddpg.actor_of(i).net.params())
+                            || !all_finite(maddpg.critics[i].net.params())
+                    }) {
                         Some(format!("non-finite parameters of agent {i} after the step"))
                     } else {
                         return Ok(Ok(stats));
@@ -117,18 +121,20 @@ impl Health {
 
     fn save(&mut self, maddpg: &Maddpg) {
         self.snapshot_updates = maddpg.updates;
-        if self.snapshot.len() != maddpg.agents.len() {
-            self.snapshot = maddpg.agents.clone();
+        let nets = maddpg.actors.iter().chain(&maddpg.critics);
+        if self.snapshot.len() != maddpg.actors.len() + maddpg.critics.len() {
+            self.snapshot = nets.cloned().collect();
             return;
         }
-        for (s, a) in self.snapshot.iter_mut().zip(&maddpg.agents) {
-            copy_agent(s, a);
+        for (s, a) in self.snapshot.iter_mut().zip(nets) {
+            copy_trained(s, a);
         }
     }
 
     fn restore(&self, maddpg: &mut Maddpg) {
-        for (a, s) in maddpg.agents.iter_mut().zip(&self.snapshot) {
-            copy_agent(a, s);
+        let nets = maddpg.actors.iter_mut().chain(&mut maddpg.critics);
+        for (a, s) in nets.zip(&self.snapshot) {
+            copy_trained(a, s);
         }
         maddpg.updates = self.snapshot_updates;
     }
@@ -138,17 +144,10 @@ fn copy_net(dst: &mut Mlp, src: &Mlp) {
     dst.params_mut().copy_from_slice(src.params());
 }
 
-fn copy_agent(dst: &mut Agent, src: &Agent) {
-    copy_net(&mut dst.actor, &src.actor);
-    copy_net(&mut dst.actor_target, &src.actor_target);
-    copy_net(&mut dst.critic, &src.critic);
-    copy_net(&mut dst.critic_target, &src.critic_target);
-    dst.actor_opt.copy_from(&src.actor_opt);
-    dst.critic_opt.copy_from(&src.critic_opt);
-}
-
-fn agent_finite(a: &Agent) -> bool {
-    all_finite(a.actor.params()) && all_finite(a.critic.params())
+fn copy_trained(dst: &mut TrainedNet, src: &TrainedNet) {
+    copy_net(&mut dst.net, &src.net);
+    copy_net(&mut dst.target, &src.target);
+    dst.opt.copy_from(&src.opt);
 }
 
 pub fn all_finite(x: &[f32]) -> bool {

@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::nn::MlpShape;
-use uavnes_shared::{Config, RowLayout};
+use uavnes_shared::{ActorMap, Config, RowLayout};
 
 struct Weights {
     version: u64,
@@ -91,7 +91,7 @@ fn actor_thread(
     stop: &AtomicBool,
 ) {
     let n_envs = c.train.envs_per_actor as usize;
-    let n_agents = layout.dims.n_uavs;
+    let map = ActorMap::from_config(c);
     let first = loop {
         if stop.load(Ordering::SeqCst) {
             return;
@@ -102,7 +102,7 @@ fn actor_thread(
             Err(RecvTimeoutError::Disconnected) => return,
         }
     };
-    let Ok(mut nets) = ActorNets::from_flat(shape, n_agents, &first.params, first.version) else {
+    let Ok(mut nets) = ActorNets::from_flat(shape, map, &first.params, first.version) else {
         return;
     };
     let mut rollout = Rollout::new(c, layout.clone(), id, run_seed, n_envs);

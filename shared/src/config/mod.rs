@@ -302,6 +302,9 @@ pub struct Maddpg {
     /// λ of the actor penalty λ·mean‖a_i‖² on the tanh outputs, which keeps them off
     /// saturation (Andrychowicz et al. 2017 use it for DDPG); 0 is the paper's loss.
     pub action_l2: f64,
+    /// One actor network μ for every UAV instead of one each (parameter sharing, Terry et al.
+    /// 2020): the UAVs are alike and o_i is agent-relative, so μ learns from N× the data.
+    pub share_actor: bool,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,
