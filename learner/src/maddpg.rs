@@ -359,8 +359,8 @@ impl Maddpg {
 
             // 4. Actor: replace a_i in x by μ_i(o_i), ascend Q_i; ∇J_i is added to the
             //    gradient of agent i's actor network, stepped after every agent (5).
-            let k = self.actor_map.net(i);
-            let actor = &self.actors[k].net;
+            let net = self.actor_map.net(i);
+            let actor = &self.actors[net].net;
             buf.a_new.clear();
             buf.a_new
                 .extend_from_slice(actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
@@ -397,7 +397,7 @@ impl Maddpg {
             actor.backward(
                 &mut buf.actor_cache,
                 &buf.d_a,
-                &mut buf.actor_grads[k],
+                &mut buf.actor_grads[net],
                 None,
             );
             stats.actor_loss.push(actor_loss);
