@@ -15,7 +15,7 @@ pub const MAX_ACTORS: usize = 16;
 
 /// Episode records one transition batch carries at most. Episodes that finish faster than the
 /// batches leave wait in the actor and ride on the next batches (an actor finishes about
-/// `batch_rows / episode.steps` episodes per batch, 0.64 with the defaults).
+/// `batch_rows / episode.steps` episodes per batch, 2.56 with the defaults).
 pub const MAX_EPISODES_PER_BATCH: usize = 8;
 
 /// `Join` with this actor id asks the learner to assign a free id (answered with an `Accept`
