@@ -13,8 +13,9 @@
 //!    limit T, a truncation: the target bootstraps through it (the state carries no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
-//!    when `action_l2` > 0), the other agents' actions from the batch, through the just-updated
-//!    critic;
+//!    when `action_l2` > 0), the other agents' actions from the batch (or, with
+//!    `partner_actions = current`, from their current policies μ_j(o_j), as FACMAC does),
+//!    through the just-updated critic;
 //! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ'. A shared μ
 //!    takes the mean of its N agents' ∇J_i, then one clip and one Adam step: the mean, not the
 //!    sum, so `actor_grad_clip` and `action_l2` keep the scale they have for one agent's loss
@@ -25,7 +26,7 @@ use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
 use uavnes_shared::ActorMap;
-use uavnes_shared::config::{Config, CriticInput, PriorityReduce};
+use uavnes_shared::config::{Config, CriticInput, PartnerActions, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
 use uavnes_shared::transition::RowLayout;
@@ -47,6 +48,7 @@ pub struct Hyper {
     pub critic_grad_clip: f32,
     /// λ of the λ·mean‖a_i‖² actor penalty.
     pub action_l2: f32,
+    pub partner_actions: PartnerActions,
     pub priority: PriorityReduce,
     /// ε of the priority |δ| + ε.
     pub epsilon: f64,
@@ -64,6 +66,7 @@ impl Hyper {
             actor_grad_clip: m.actor_grad_clip as f32,
             critic_grad_clip: m.critic_grad_clip as f32,
             action_l2: m.action_l2 as f32,
+            partner_actions: m.partner_actions,
             priority: m.priority,
             epsilon: c.replay.epsilon,
         }
@@ -161,6 +164,8 @@ struct Buffers {
     /// [s | a] and [s' | a'], B × (|s| + 3N).
     x: Vec<f32>,
     x_next: Vec<f32>,
+    /// x with every a_j = μ_j(o_j) (`partner_actions = current`).
+    x_current: Vec<f32>,
     /// [s | a with a_i = μ_i(o_i)] of the actor update.
     x_pi: Vec<f32>,
     a_new: Vec<f32>,
@@ -312,6 +317,22 @@ impl Maddpg {
                     .copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
             }
         }
+        if self.hyper.partner_actions == PartnerActions::Current {
+            buf.x_current.clear();
+            buf.x_current.extend_from_slice(&buf.x);
+            for j in 0..n {
+                let a = self.actors[self.actor_map.net(j)].net.forward(
+                    &buf.obs[j],
+                    b,
+                    &mut buf.actor_cache,
+                );
+                for r in 0..b {
+                    let at = r * xw + a_at + j * ACTION_DIM;
+                    buf.x_current[at..at + ACTION_DIM]
+                        .copy_from_slice(&a[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                }
+            }
+        }
         buf.actor_grads.resize_with(self.actors.len(), Vec::new);
         for (g, a) in buf.actor_grads.iter_mut().zip(&self.actors) {
             g.clear();
@@ -366,7 +387,11 @@ impl Maddpg {
                 .extend_from_slice(actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
             let a_cols = a_at + i * ACTION_DIM..a_at + (i + 1) * ACTION_DIM;
             buf.x_pi.clear();
-            buf.x_pi.extend_from_slice(&buf.x);
+            buf.x_pi
+                .extend_from_slice(match self.hyper.partner_actions {
+                    PartnerActions::Replay => &buf.x,
+                    PartnerActions::Current => &buf.x_current,
+                });
             for r in 0..b {
                 let at = r * xw + a_cols.start;
                 buf.x_pi[at..at + ACTION_DIM]
@@ -573,6 +598,76 @@ mod tests {
                 "share_actor {share}: mean |a| {before} → {after}"
             );
         }
+    }
+
+    /// Agent 0's actor after one update on `batch`, with the critics frozen (a learning rate
+    /// far below f32 resolution), so only the actor step's inputs can differ.
+    fn actor_0_after_update(partner_actions: &str, batch: &SampleBatch) -> Vec<f32> {
+        let c = ConfigBuilder::new()
+            .set("users.count=10")
+            .set("layout.rings=0")
+            .set("maddpg.actor_hidden=[16]")
+            .set("maddpg.critic_hidden=[32]")
+            .set("maddpg.critic_lr=1e-30")
+            .set(&format!("maddpg.partner_actions=\"{partner_actions}\""))
+            .build()
+            .unwrap();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(5);
+        let mut m = Maddpg::new(&c, RowLayout::from_config(&c), &mut rng);
+        let critics: Vec<Vec<f32>> = m.critics.iter().map(|q| q.net.params().to_vec()).collect();
+        m.update(batch, &mut Vec::new()).unwrap();
+        for (q, before) in m.critics.iter().zip(&critics) {
+            assert!(
+                max_diff(q.net.params(), before) < 1e-20,
+                "the critics must stay frozen"
+            );
+        }
+        m.actor_of(0).net.params().to_vec()
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn partner_actions_come_from_the_replay_or_from_the_current_policies() {
+        let c = small(0.0, false);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let a = random_batch(&l, &mut rng, 32, |_| 0.5);
+        // The same rows with other replayed actions of agent 1.
+        let mut b = a.clone();
+        for row in b.rows.chunks_mut(l.len) {
+            for v in &mut row[l.agent_action(1)] {
+                *v = -*v * 0.5 + 0.25;
+            }
+        }
+        let (ra, rb) = (
+            actor_0_after_update("replay", &a),
+            actor_0_after_update("replay", &b),
+        );
+        // One Adam step moves each parameter by about actor_lr = 1e-4.
+        let replayed = max_diff(&ra, &rb);
+        assert!(
+            replayed > 1e-5,
+            "with replayed partner actions, the batch's a_1 enters J_0: {replayed}"
+        );
+        let (ca, cb) = (
+            actor_0_after_update("current", &a),
+            actor_0_after_update("current", &b),
+        );
+        let current = max_diff(&ca, &cb);
+        assert!(
+            current < 1e-7,
+            "with current partner actions, the batch's a_1 must not matter: {current}"
+        );
+        assert!(
+            max_diff(&ca, &ra) > 1e-5,
+            "current and replayed partner actions step differently"
+        );
     }
 
     #[test]

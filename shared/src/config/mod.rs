@@ -249,6 +249,17 @@ pub struct Baselines {
     pub greedy_power_levels: Vec<f64>,
 }
 
+/// Where actor i's update takes the other agents' actions a_j (j ≠ i) from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PartnerActions {
+    /// The replayed a_j, as MADDPG (Lowe et al. 2017) does.
+    Replay,
+    /// The partners' current policies μ_j(o_j): the centralised policy gradient of FACMAC
+    /// (Peng et al. 2021), which evaluates i's change against what the others do now.
+    Current,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PriorityReduce {
@@ -305,6 +316,7 @@ pub struct Maddpg {
     /// One actor network μ for every UAV instead of one each (parameter sharing, Terry et al.
     /// 2020): the UAVs are alike and o_i is agent-relative, so μ learns from N× the data.
     pub share_actor: bool,
+    pub partner_actions: PartnerActions,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,
