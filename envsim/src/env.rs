@@ -86,6 +86,7 @@ pub struct Env {
     half_width_m: f64,
     demand_scale_mbps: f64,
     radius_m: f64,
+    offset_scale_m: f64,
     users_cfg: uavnes_shared::config::Users,
     mean_channel: bool,
 
@@ -152,6 +153,7 @@ impl Env {
             half_width_m: layout.half_width_m,
             demand_scale_mbps: c.observation.demand_scale_mbps,
             radius_m: c.observation.radius_m,
+            offset_scale_m: c.observation.offset_scale_m,
             users_cfg: c.users.clone(),
             mean_channel: false,
             seed: 0,
@@ -442,6 +444,7 @@ impl Env {
             p_max_w: self.limits.p_max_w,
             demand_scale_mbps: self.demand_scale_mbps,
             radius_m: self.radius_m,
+            offset_scale_m: self.offset_scale_m,
             n_slots: self.dims.n_slots,
             n_clusters: self.dims.n_clusters,
             uav_xy_m: &self.uav_xy_m,

@@ -10,6 +10,8 @@ pub struct View<'a> {
     pub p_max_w: f64,
     pub demand_scale_mbps: f64,
     pub radius_m: f64,
+    /// d₀ of [`View::offset`]; 0: Δ / half-width.
+    pub offset_scale_m: f64,
     pub n_slots: usize,
     pub n_clusters: usize,
     pub uav_xy_m: &'a [Xy],
@@ -55,9 +57,9 @@ impl View<'_> {
         }
         let (nearest, n) = self.nearest_users(q);
         for &(_, j) in &nearest[..n] {
-            let p = self.users_xy_m[j];
-            put((p[0] - q[0]) / w);
-            put((p[1] - q[1]) / w);
+            let (dx, dy) = self.offset(q, self.users_xy_m[j]);
+            put(dx);
+            put(dy);
             put(self.demand_mbps[j] / self.demand_scale_mbps);
         }
         for _ in n..self.n_slots {
@@ -70,9 +72,9 @@ impl View<'_> {
         }
         let (nearest, n) = self.nearest_clusters(q);
         for &(_, k) in &nearest[..n] {
-            let c = self.cell_centroid_xy_m[k];
-            put((c[0] - q[0]) / w);
-            put((c[1] - q[1]) / w);
+            let (dx, dy) = self.offset(q, self.cell_centroid_xy_m[k]);
+            put(dx);
+            put(dy);
             put(f64::from(self.cell_unserved[k]) / CLUSTER_USERS_SCALE);
             put(f64::from(self.cell_uncovered[k]) / CLUSTER_USERS_SCALE);
         }
@@ -82,6 +84,21 @@ impl View<'_> {
             put(0.0);
             put(0.0);
         }
+    }
+
+    /// The offset from `q` to `p` as observed: Δ / half-width (the paper's scaling), or, with
+    /// `observation.offset_scale_m` = d₀ > 0, Δ / (‖Δ‖ + d₀). The second keeps the direction,
+    /// stays below 1 in norm, and is steep near 0 (slope 1/d₀ instead of 1/half-width), so a
+    /// small network can tell 10 m from 30 m when it should hover over its users.
+    #[inline]
+    pub fn offset(&self, q: Xy, p: Xy) -> (f64, f64) {
+        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+        let scale = if self.offset_scale_m > 0.0 {
+            dx.hypot(dy) + self.offset_scale_m
+        } else {
+            self.half_width_m
+        };
+        (dx / scale, dy / scale)
     }
 
     /// The `n_clusters` cells with users needing service nearest to `q` (by their users' mean

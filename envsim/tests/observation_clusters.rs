@@ -122,3 +122,56 @@ fn clusters_append_to_the_papers_observation_and_match_a_recomputation() {
         "the uncovered count was below the total only {checked_uncovered} times"
     );
 }
+
+/// `observation.offset_scale_m` = d₀ re-encodes only the offsets to observed users and cells,
+/// as Δ/(‖Δ‖ + d₀): same layout, the same slots, everything else unchanged.
+#[test]
+fn offset_scale_encodes_user_and_cell_offsets_only() {
+    let d0 = 50.0;
+    let plain_cfg = config(4);
+    let soft_cfg = ConfigBuilder::new()
+        .set("observation.clusters=4")
+        .set(&format!("observation.offset_scale_m={d0}"))
+        .build()
+        .unwrap();
+    let (mut plain, mut soft) = (Env::new(&plain_cfg), Env::new(&soft_cfg));
+    plain.reset(11);
+    soft.reset(11);
+    let d = plain.dims;
+    assert_eq!(soft.dims, d);
+    let w = plain.view().half_width_m;
+    let n = d.n_uavs;
+    let users_at = 3 * n;
+    let cells_at = users_at + 3 * d.n_slots + d.n_cells;
+    let (mut a, mut b) = (vec![0f32; d.obs], vec![0f32; d.obs]);
+    let mut checked = 0;
+    for i in 0..n {
+        plain.observation(i, &mut a);
+        soft.observation(i, &mut b);
+        let mut slots: Vec<usize> = (0..d.n_slots).map(|s| users_at + 3 * s).collect();
+        slots.extend((0..d.n_clusters).map(|s| cells_at + PER_CLUSTER * s));
+        for k in 0..d.obs {
+            let offset = slots.iter().any(|&s| k == s || k == s + 1);
+            if !offset {
+                assert_eq!(a[k], b[k], "value {k} of o_{i} is not an offset");
+            }
+        }
+        for &s in &slots {
+            // Back to metres from the paper's encoding, then forward to the soft one.
+            let (dx, dy) = (f64::from(a[s]) * w, f64::from(a[s + 1]) * w);
+            if dx == 0.0 && dy == 0.0 {
+                assert_eq!((b[s], b[s + 1]), (0.0, 0.0), "an empty slot stays zero");
+                continue;
+            }
+            let r = dx.hypot(dy) + d0;
+            assert!((f64::from(b[s]) - dx / r).abs() < 1e-4, "Δx of slot at {s}");
+            assert!(
+                (f64::from(b[s + 1]) - dy / r).abs() < 1e-4,
+                "Δy of slot at {s}"
+            );
+            assert!(f64::from(b[s]).hypot(f64::from(b[s + 1])) < 1.0);
+            checked += 1;
+        }
+    }
+    assert!(checked >= n, "some slots were filled: {checked}");
+}

@@ -214,6 +214,10 @@ pub struct Observation {
     /// Nearest unserved cells appended to o_i (0: the paper's o_i exactly).
     #[serde(default)]
     pub clusters: u32,
+    /// d₀ of the offset encoding Δ/(‖Δ‖ + d₀) of observed users and cells (m); 0: the paper's
+    /// Δ / half-width.
+    #[serde(default)]
+    pub offset_scale_m: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -255,6 +255,7 @@ impl Config {
         c.at_least_one("observation.nearest_users", o.nearest_users.into());
         c.positive("observation.radius_m", o.radius_m);
         c.positive("observation.demand_scale_mbps", o.demand_scale_mbps);
+        c.non_negative("observation.offset_scale_m", o.offset_scale_m);
         c.range(
             "observation.clusters",
             f64::from(o.clusters),
