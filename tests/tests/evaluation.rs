@@ -292,9 +292,13 @@ fn train_ends_with_the_full_table_and_every_figure() {
         let png = t.dir.join(format!("{stem}.png"));
         check_png(&png);
         check_svg(&t.dir.join(format!("{stem}.svg")));
-        assert!(
-            t.stdout.contains(&format!("figure {}", png.display())),
-            "train does not print {}:\n{}",
+        assert_eq!(
+            t.stdout
+                .lines()
+                .filter(|l| l.starts_with(&format!("figure {}", png.display())))
+                .count(),
+            1,
+            "train must print {} once:\n{}",
             png.display(),
             t.stdout
         );

@@ -136,7 +136,10 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     );
     let episodes = args.eval_episodes.unwrap_or(config.train.eval_episodes);
     if episodes > 0 {
+        // Its report lists every figure, the training curves included.
         evaluate_run(&config, &actors_of(&learner), episodes, seed, &run_dir)?;
+    } else {
+        crate::evaluation_report::print_figures(&learner.training_figures);
     }
     Ok(())
 }

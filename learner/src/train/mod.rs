@@ -54,6 +54,8 @@ pub struct Learner {
     pub limiter: RateLimiter,
     pub counters: Counters,
     pub run_dir: PathBuf,
+    /// The training-curve figures (PNG and SVG) drawn at the end of [`Learner::run`].
+    pub training_figures: Vec<PathBuf>,
     sample_rng: StreamRng,
     health: health::Health,
     batch: SampleBatch,
@@ -81,6 +83,7 @@ impl Learner {
             limiter,
             counters: Counters::default(),
             run_dir,
+            training_figures: Vec::new(),
             priorities: Vec::new(),
             params: Vec::new(),
         })
@@ -276,15 +279,9 @@ impl Learner {
             LrSchedule::StepDecay { at_episode, .. } => Some(at_episode),
             _ => None,
         };
-        let curves =
+        self.training_figures =
             crate::figures::training_curve(&self.run_dir.join("metrics.csv"), &self.run_dir, decay)
                 .context("training-curve figure")?;
-        for f in curves
-            .iter()
-            .filter(|p| p.extension().is_some_and(|e| e == "png"))
-        {
-            println!("figure {}", f.display());
-        }
         Ok(())
     }
 
