@@ -153,6 +153,23 @@ fn truncated_config_files_are_refused_or_accepted_never_panic() {
         bytes.len() - 2,
     ];
     cuts.extend((1..12).map(|k| k * bytes.len() / 12 + 3));
+    // Cuts right after `key = ` and inside a quoted string: never valid TOML, wherever the
+    // spread cuts above happen to land as the file changes.
+    let after_eq: Vec<usize> = DEFAULT_TOML
+        .match_indices("= ")
+        .step_by(9)
+        .map(|(i, _)| i + 2)
+        .take(6)
+        .collect();
+    let in_string: Vec<usize> = DEFAULT_TOML
+        .match_indices("= \"")
+        .take(3)
+        .map(|(i, _)| i + 4)
+        .collect();
+    let certain = after_eq.len() + in_string.len();
+    assert_eq!(certain, 9, "the default has enough values to cut");
+    cuts.extend(after_eq);
+    cuts.extend(in_string);
     let mut refusals = 0;
     for cut in cuts {
         let f = write(&dir, &format!("cut{cut}.toml"), &bytes[..cut]);
@@ -165,7 +182,10 @@ fn truncated_config_files_are_refused_or_accepted_never_panic() {
             assert!(l.contains(&format!("cut{cut}.toml")), "cut {cut}: {l}");
         }
     }
-    assert!(refusals >= 5, "only {refusals} truncations refused");
+    assert!(
+        refusals >= certain,
+        "only {refusals} truncations refused, {certain} of them cut a value"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
