@@ -618,6 +618,17 @@ impl From<Control> for ControlMsg {
 }
 
 impl ControlMsg {
+    /// `a` as the actor count of a Scale or ScaleAnswer, at most [`MAX_ACTORS`].
+    fn target_actors(&self) -> Result<u32, HeaderError> {
+        if self.a > MAX_ACTORS as u64 {
+            return Err(HeaderError::TargetActors {
+                got: self.a.min(u64::from(u32::MAX)) as u32,
+                max: MAX_ACTORS,
+            });
+        }
+        Ok(self.a as u32)
+    }
+
     /// Checks the format version, the kind and the ranges of its fields (actor ids below
     /// [`MAX_ACTORS`], except in Join and Refuse). A Join's fingerprint and id are returned as
     /// sent: checking them against its config (`max_actors`) is the learner's decision, answered
@@ -649,27 +660,15 @@ impl ControlMsg {
                 batches_delivered: self.c,
             },
             kind::SCALE => {
-                if self.a > MAX_ACTORS as u64 {
-                    return Err(HeaderError::TargetActors {
-                        got: self.a.min(u64::from(u32::MAX)) as u32,
-                        max: MAX_ACTORS,
-                    });
-                }
                 return Ok(Control::Scale {
-                    target_actors: self.a as u32,
+                    target_actors: self.target_actors()?,
                     pid: self.pid,
                 });
             }
             kind::SCALE_ANSWER => {
-                if self.a > MAX_ACTORS as u64 {
-                    return Err(HeaderError::TargetActors {
-                        got: self.a.min(u64::from(u32::MAX)) as u32,
-                        max: MAX_ACTORS,
-                    });
-                }
                 return Ok(Control::ScaleAnswer {
                     pid: self.pid,
-                    target_actors: self.a as u32,
+                    target_actors: self.target_actors()?,
                     accepted: self.b != 0,
                 });
             }
