@@ -87,6 +87,7 @@ pub struct Env {
     demand_scale_mbps: f64,
     radius_m: f64,
     offset_scale_m: f64,
+    claim: bool,
     users_cfg: uavnes_shared::config::Users,
     mean_channel: bool,
 
@@ -154,6 +155,7 @@ impl Env {
             demand_scale_mbps: c.observation.demand_scale_mbps,
             radius_m: c.observation.radius_m,
             offset_scale_m: c.observation.offset_scale_m,
+            claim: c.observation.claim,
             users_cfg: c.users.clone(),
             mean_channel: false,
             seed: 0,
@@ -447,6 +449,7 @@ impl Env {
             offset_scale_m: self.offset_scale_m,
             n_slots: self.dims.n_slots,
             n_clusters: self.dims.n_clusters,
+            claim: self.claim,
             uav_xy_m: &self.uav_xy_m,
             uav_power_w: &self.uav_power_w,
             users_xy_m: &self.users_xy_m,

@@ -10,6 +10,7 @@ pub mod antenna;
 pub mod baselines;
 pub mod cells;
 pub mod channel;
+pub mod claim;
 pub mod energy;
 pub mod env;
 pub mod episode_trace;

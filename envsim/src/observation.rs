@@ -2,6 +2,7 @@
 //! laid out as `vectors/README.md` ("Observation and global state") fixes.
 
 use crate::cells::CellState;
+use crate::claim::ClaimRule;
 use crate::layout::Xy;
 
 /// What observing needs, borrowed from the environment.
@@ -14,6 +15,8 @@ pub struct View<'a> {
     pub offset_scale_m: f64,
     pub n_slots: usize,
     pub n_clusters: usize,
+    /// Append the claimed target ([`ClaimRule::OBSERVED`]) to o_i.
+    pub claim: bool,
     pub uav_xy_m: &'a [Xy],
     pub uav_power_w: &'a [f64],
     pub users_xy_m: &'a [Xy],
@@ -35,10 +38,12 @@ pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
 
 impl View<'_> {
     /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
-    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not covered at the last step / 10)];
+    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not covered at the last step / 10) |
+    /// claimed target (Δx, Δy, users / 10)];
     /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last part (our extension,
-    /// `observation.clusters`, docs/scenario.md) is empty in the paper's o_i: it restates what
-    /// the cell states and the known layout imply, as directions a small network can use.
+    /// `observation.clusters` and `observation.claim`, docs/scenario.md) are empty in the paper's
+    /// o_i: they restate what the cell states, the known layout and the partners' positions
+    /// imply, as directions a small network can use.
     pub fn observation(&self, i: usize, out: &mut [f32]) {
         let w = self.half_width_m;
         let mut at = 0;
@@ -84,6 +89,21 @@ impl View<'_> {
             put(0.0);
             put(0.0);
         }
+        if self.claim {
+            match ClaimRule::OBSERVED.claim(self, i) {
+                Some(c) => {
+                    let (dx, dy) = self.offset(q, c.target_xy_m);
+                    put(dx);
+                    put(dy);
+                    put(f64::from(c.users) / CLUSTER_USERS_SCALE);
+                }
+                None => {
+                    put(0.0);
+                    put(0.0);
+                    put(0.0);
+                }
+            }
+        }
     }
 
     /// The offset from `q` to `p` as observed: Δ / half-width (the paper's scaling), or, with
@@ -104,14 +124,19 @@ impl View<'_> {
     /// The `n_clusters` cells with users needing service nearest to `q` (by their users' mean
     /// position), ascending distance, ties to the lower cell index.
     pub fn nearest_clusters(&self, q: Xy) -> ([(f64, usize); MAX_SLOTS], usize) {
+        self.nearest_clusters_k(q, self.n_clusters)
+    }
+
+    /// [`View::nearest_clusters`] for `k` cells.
+    pub fn nearest_clusters_k(&self, q: Xy, k: usize) -> ([(f64, usize); MAX_SLOTS], usize) {
         let candidates = self
             .cell_centroid_xy_m
             .iter()
             .zip(self.cell_unserved)
             .enumerate()
             .filter(|(_, (_, users))| **users > 0)
-            .map(|(k, (c, _))| ((c[0] - q[0]).hypot(c[1] - q[1]), k));
-        nearest_k(self.n_clusters, candidates)
+            .map(|(j, (c, _))| ((c[0] - q[0]).hypot(c[1] - q[1]), j));
+        nearest_k(k, candidates)
     }
 
     /// The `n_slots` nearest sleeping-cell users within the radius (inclusive), ascending

@@ -26,12 +26,14 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_and_observe_do_not_allocate() {
-    // With the unserved-cell part of o_i too, whatever the default.
+    // With the unserved-cell part and the claim of o_i too, whatever the default.
     let c = uavnes_shared::config::ConfigBuilder::new()
         .set("observation.clusters=4")
+        .set("observation.claim=true")
         .build()
         .unwrap();
     assert_eq!(c.observation.clusters, 4);
+    assert!(c.observation.claim);
     let mut env = Env::new(&c);
     let mut obs = vec![0f32; env.dims.obs * env.dims.n_uavs];
     let mut state = vec![0f32; env.dims.state];

@@ -13,6 +13,8 @@ pub const PER_UAV: usize = 3;
 pub const PER_USER_SLOT: usize = 3;
 /// Values per observed unserved cell: (Δx, Δy, users needing service, of them not covered).
 pub const PER_CLUSTER: usize = 4;
+/// Values of the claimed target (`observation.claim`): (Δx, Δy, users needing service).
+pub const PER_CLAIM: usize = 3;
 /// Most unserved cells an observation can carry.
 pub const MAX_CLUSTERS: usize = 32;
 
@@ -28,7 +30,9 @@ pub struct Dims {
     pub n_slots: usize,
     /// Observed unserved cells per UAV (0: the paper's o_i).
     pub n_clusters: usize,
-    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters.
+    /// o_i ends with the claimed target.
+    pub claim: bool,
+    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters (+ 3 with the claim).
     pub obs: usize,
     /// |s| = 4M + K + 3N.
     pub state: usize,
@@ -36,15 +40,18 @@ pub struct Dims {
 
 impl Dims {
     pub fn new(n_uavs: usize, n_cells: usize, n_users: usize, n_slots: usize) -> Dims {
-        Dims::with_clusters(n_uavs, n_cells, n_users, n_slots, 0)
+        Dims::with_extensions(n_uavs, n_cells, n_users, n_slots, 0, false)
     }
 
-    pub fn with_clusters(
+    /// With the observation's extensions beyond the paper: `n_clusters` unserved cells and
+    /// the claimed target.
+    pub fn with_extensions(
         n_uavs: usize,
         n_cells: usize,
         n_users: usize,
         n_slots: usize,
         n_clusters: usize,
+        claim: bool,
     ) -> Dims {
         Dims {
             n_uavs,
@@ -52,18 +59,24 @@ impl Dims {
             n_users,
             n_slots,
             n_clusters,
-            obs: PER_UAV * n_uavs + PER_USER_SLOT * n_slots + n_cells + PER_CLUSTER * n_clusters,
+            claim,
+            obs: PER_UAV * n_uavs
+                + PER_USER_SLOT * n_slots
+                + n_cells
+                + PER_CLUSTER * n_clusters
+                + if claim { PER_CLAIM } else { 0 },
             state: STATE_PER_USER * n_users + n_cells + PER_UAV * n_uavs,
         }
     }
 
     pub fn from_config(c: &Config) -> Dims {
-        Dims::with_clusters(
+        Dims::with_extensions(
             c.uav.count as usize,
             n_sites(c.layout.rings) * c.layout.boresights_deg.len(),
             c.users.count as usize,
             c.observation.nearest_users as usize,
             c.observation.clusters as usize,
+            c.observation.claim,
         )
     }
 

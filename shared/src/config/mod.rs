@@ -218,6 +218,10 @@ pub struct Observation {
     /// Δ / half-width.
     #[serde(default)]
     pub offset_scale_m: f64,
+    /// Append to o_i the target of the unserved cell no partner is nearer to (envsim's
+    /// `claim` module); false: the paper's o_i.
+    #[serde(default)]
+    pub claim: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

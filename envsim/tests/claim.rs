@@ -1,0 +1,164 @@
+//! The claimed target of o_i (`observation.claim`), checked against a direct recomputation
+//! from the environment's users and cells, and the property that makes it a coordination
+//! rule: no two UAVs claim the same cell.
+
+use rand::{Rng, SeedableRng};
+use uavnes_envsim::claim::ClaimRule;
+use uavnes_envsim::layout::Xy;
+use uavnes_envsim::{Action, Env};
+use uavnes_shared::Config;
+use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::dims::PER_CLAIM;
+use uavnes_shared::streams::StreamRng;
+
+fn config(claim: bool) -> Config {
+    ConfigBuilder::new()
+        .set(&format!("observation.claim={claim}"))
+        .build()
+        .unwrap()
+}
+
+fn dist(a: Xy, b: Xy) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// UAV i's claimed cell by the rule's definition, written out with allocation and sorting:
+/// the unserved cells sorted by score (users / (1 + d / 1 km)), the best that no partner is
+/// nearer to.
+fn expected_cell(env: &Env, i: usize) -> Option<(usize, Xy, u32)> {
+    let k = env.cell_states().len();
+    let mut sum = vec![[0.0f64; 2]; k];
+    let mut n = vec![0u32; k];
+    for (j, p) in env.users_xy_m().iter().enumerate() {
+        if env.needs_service()[j] {
+            let c = env.home_cells()[j];
+            sum[c][0] += p[0];
+            sum[c][1] += p[1];
+            n[c] += 1;
+        }
+    }
+    let uavs = env.uav_xy_m();
+    let q = uavs[i];
+    let mut cells: Vec<(f64, usize, Xy)> = (0..k)
+        .filter(|&c| n[c] > 0)
+        .map(|c| {
+            let at = [sum[c][0] / f64::from(n[c]), sum[c][1] / f64::from(n[c])];
+            (f64::from(n[c]) / (1.0 + dist(q, at) / 1000.0), c, at)
+        })
+        .filter(|&(_, _, at)| {
+            let mine = dist(q, at);
+            (0..uavs.len())
+                .all(|j| j == i || dist(uavs[j], at) > mine || (dist(uavs[j], at) == mine && j > i))
+        })
+        .collect();
+    // Highest score first; equal scores to the lower cell index, as the rule scans.
+    cells.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    cells.first().map(|&(_, c, at)| (c, at, n[c]))
+}
+
+fn random_actions(rng: &mut StreamRng, n: usize) -> Vec<Action> {
+    (0..n)
+        .map(|_| Action {
+            v_mps: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
+            power_w: rng.random_range(0.1..0.75),
+        })
+        .collect()
+}
+
+#[test]
+fn the_claim_matches_a_recomputation_and_is_appended_to_o_i() {
+    let mut env = Env::new(&config(true));
+    let mut paper = Env::new(&config(false));
+    assert_eq!(env.dims.obs, paper.dims.obs + PER_CLAIM);
+    let n = env.dims.n_uavs;
+    let (mut o, mut po) = (vec![0f32; env.dims.obs], vec![0f32; paper.dims.obs]);
+    let mut rng = StreamRng::seed_from_u64(5);
+    let (mut claims, mut shifted, mut none) = (0, 0, 0);
+    for seed in [2u64, 7, 19] {
+        env.reset(seed);
+        paper.reset(seed);
+        loop {
+            let view = env.view();
+            for i in 0..n {
+                env.observation(i, &mut o);
+                paper.observation(i, &mut po);
+                assert_eq!(&o[..po.len()], &po[..], "prefix = o_i without the claim");
+                let tail = &o[po.len()..];
+                let got = ClaimRule::OBSERVED.claim(&view, i);
+                match (expected_cell(&env, i), got) {
+                    (None, None) => {
+                        none += 1;
+                        assert_eq!(tail, [0.0; PER_CLAIM], "no claim is zero");
+                    }
+                    (Some((cell, centroid, users)), Some(c)) => {
+                        claims += 1;
+                        assert_eq!(c.cell, cell, "seed {seed} t {} uav {i}", env.t());
+                        assert_eq!(c.users, users);
+                        let q = env.uav_xy_m()[i];
+                        if dist(q, centroid) >= 200.0 {
+                            assert!(dist(c.target_xy_m, centroid) < 1e-6, "far: the centroid");
+                        } else if dist(c.target_xy_m, centroid) > 1e-6 {
+                            shifted += 1;
+                        }
+                        let w = view.half_width_m;
+                        let want = [
+                            (c.target_xy_m[0] - q[0]) / w,
+                            (c.target_xy_m[1] - q[1]) / w,
+                            f64::from(users) / 10.0,
+                        ];
+                        for v in 0..PER_CLAIM {
+                            assert!(
+                                (f64::from(tail[v]) - want[v]).abs() < 1e-5,
+                                "{tail:?} {want:?}"
+                            );
+                        }
+                    }
+                    (e, g) => panic!(
+                        "seed {seed} t {} uav {i}: expected {e:?}, got {g:?}",
+                        env.t()
+                    ),
+                }
+            }
+            let actions = random_actions(&mut rng, n);
+            paper.step(&actions);
+            if env.step(&actions).done {
+                break;
+            }
+        }
+    }
+    assert!(
+        claims > 300 && shifted > 0,
+        "claims {claims}, shifted {shifted}, none {none}"
+    );
+}
+
+#[test]
+fn no_two_uavs_claim_the_same_cell() {
+    let mut env = Env::new(&config(true));
+    let n = env.dims.n_uavs;
+    let mut rng = StreamRng::seed_from_u64(9);
+    let mut steps_with_two_claims = 0;
+    for seed in 0..20u64 {
+        env.reset(seed);
+        loop {
+            let view = env.view();
+            let cells: Vec<usize> = (0..n)
+                .filter_map(|i| ClaimRule::OBSERVED.claim(&view, i).map(|c| c.cell))
+                .collect();
+            let mut unique = cells.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            assert_eq!(
+                unique.len(),
+                cells.len(),
+                "seed {seed} t {}: {cells:?}",
+                env.t()
+            );
+            steps_with_two_claims += usize::from(cells.len() >= 2);
+            if env.step(&random_actions(&mut rng, n)).done {
+                break;
+            }
+        }
+    }
+    assert!(steps_with_two_claims > 100, "{steps_with_two_claims}");
+}
