@@ -4,8 +4,10 @@
 //! different cells without talking. `observation.claim` appends the claimed target to o_i
 //! (docs/scenario.md), and `examples/local_heuristic.rs` flies to it as a fixed policy.
 
-use crate::layout::Xy;
-use crate::observation::{MAX_SLOTS, View};
+use crate::layout::{Layout, Xy};
+use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
+use uavnes_shared::Config;
+use uavnes_shared::dims::{Dims, PER_CLAIM};
 
 /// The rule: among the `cells` nearest unserved cells (None: all), take the one of most
 /// users / (1 + d / `distance_scale_m`) that no partner is nearer to; once within
@@ -84,5 +86,55 @@ impl ClaimRule {
             target_xy_m,
             users: v.cell_unserved[k],
         })
+    }
+}
+
+/// The claim rule as a policy of o_i alone (the teacher of `maddpg.teacher_weight`): it reads
+/// the claimed target that `observation.claim` appends, flies there at up to v_max, hovers, and
+/// transmits at P = clamp(users / [`USERS_AT_FULL_POWER`], 0.1, 1)·P_max, in the actor's tanh
+/// action space ([`crate::Limits::from_tanh`]). With no claim it hovers at 0.1 P_max.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClaimTeacher {
+    /// Where the claim starts in o_i (its last [`PER_CLAIM`] values).
+    at: usize,
+    code: OffsetCode,
+    /// v_max·Δt: the farthest one step goes (m).
+    step_reach_m: f64,
+}
+
+/// Users of the claimed cell at which the teacher transmits at P_max (the best of
+/// `examples/local_heuristic.rs`).
+pub const USERS_AT_FULL_POWER: f64 = 4.0;
+
+impl ClaimTeacher {
+    /// None unless o_i carries the claim (`observation.claim`).
+    pub fn from_config(c: &Config) -> Option<ClaimTeacher> {
+        let dims = Dims::from_config(c);
+        dims.claim.then(|| ClaimTeacher {
+            at: dims.obs - PER_CLAIM,
+            code: OffsetCode {
+                half_width_m: Layout::new(&c.layout).half_width_m,
+                offset_scale_m: c.observation.offset_scale_m,
+            },
+            step_reach_m: c.uav.v_max_mps * c.episode.dt_s,
+        })
+    }
+
+    /// T(o_i) ∈ [−1, 1]³.
+    pub fn action(&self, o_i: &[f32]) -> [f32; 3] {
+        let c = &o_i[self.at..self.at + PER_CLAIM];
+        let users = f64::from(c[2]) * CLUSTER_USERS_SCALE;
+        if users <= 0.0 {
+            return [0.0, 0.0, (2.0 * 0.1 - 1.0) as f32];
+        }
+        let d = self.code.decode((f64::from(c[0]), f64::from(c[1])));
+        // The fraction of this step's reach that lands on the target, at most all of it.
+        let s = 1.0 / d[0].hypot(d[1]).max(self.step_reach_m);
+        let power = (users / USERS_AT_FULL_POWER).clamp(0.1, 1.0);
+        [
+            (d[0] * s) as f32,
+            (d[1] * s) as f32,
+            (2.0 * power - 1.0) as f32,
+        ]
     }
 }

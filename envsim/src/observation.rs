@@ -31,7 +31,7 @@ pub struct View<'a> {
 }
 
 /// Users per unit of an observed cluster's count (the count is divided by this).
-const CLUSTER_USERS_SCALE: f64 = 10.0;
+pub const CLUSTER_USERS_SCALE: f64 = 10.0;
 
 /// Most observed user slots (and unserved cells) supported without allocation.
 pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
@@ -112,13 +112,11 @@ impl View<'_> {
     /// small network can tell 10 m from 30 m when it should hover over its users.
     #[inline]
     pub fn offset(&self, q: Xy, p: Xy) -> (f64, f64) {
-        let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
-        let scale = if self.offset_scale_m > 0.0 {
-            dx.hypot(dy) + self.offset_scale_m
-        } else {
-            self.half_width_m
-        };
-        (dx / scale, dy / scale)
+        OffsetCode {
+            half_width_m: self.half_width_m,
+            offset_scale_m: self.offset_scale_m,
+        }
+        .encode([p[0] - q[0], p[1] - q[1]])
     }
 
     /// The `n_clusters` cells with users needing service nearest to `q` (by their users' mean
@@ -174,6 +172,39 @@ impl View<'_> {
     }
 }
 
+/// How an observed offset Δ (m) is written into o_i: Δ / half-width, or Δ / (‖Δ‖ + d₀) with
+/// d₀ = `offset_scale_m` > 0 ([`View::offset`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffsetCode {
+    pub half_width_m: f64,
+    pub offset_scale_m: f64,
+}
+
+impl OffsetCode {
+    pub fn encode(&self, d: Xy) -> (f64, f64) {
+        let scale = if self.offset_scale_m > 0.0 {
+            d[0].hypot(d[1]) + self.offset_scale_m
+        } else {
+            self.half_width_m
+        };
+        (d[0] / scale, d[1] / scale)
+    }
+
+    /// Δ (m) back from its code u: u·half-width, or u·d₀ / (1 − ‖u‖) (‖u‖ < 1; a code at or
+    /// past 1, which f32 rounding of a far offset can give, decodes as 1e6 d₀ along u).
+    pub fn decode(&self, u: (f64, f64)) -> Xy {
+        if self.offset_scale_m > 0.0 {
+            let gap = (1.0 - u.0.hypot(u.1)).max(1e-6);
+            [
+                u.0 * self.offset_scale_m / gap,
+                u.1 * self.offset_scale_m / gap,
+            ]
+        } else {
+            [u.0 * self.half_width_m, u.1 * self.half_width_m]
+        }
+    }
+}
+
 /// The `k` (at most [`MAX_SLOTS`]) candidates of least distance, ascending, equal distances in
 /// the order they came (a stable insertion), without allocating.
 fn nearest_k(
@@ -204,4 +235,29 @@ fn nearest_k(
         }
     }
     (best, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::OffsetCode;
+
+    #[test]
+    fn offset_codes_decode_to_the_offset() {
+        for d0 in [0.0, 50.0] {
+            let code = OffsetCode {
+                half_width_m: 1250.0,
+                offset_scale_m: d0,
+            };
+            for d in [[0.0, 0.0], [3.0, -4.0], [-120.0, 35.0], [900.0, 1100.0]] {
+                let u = code.encode(d);
+                // Through f32, as o_i stores it.
+                let back = code.decode((f64::from(u.0 as f32), f64::from(u.1 as f32)));
+                let err = (back[0] - d[0]).hypot(back[1] - d[1]);
+                assert!(
+                    err < 1e-3 * (1.0 + d[0].hypot(d[1])),
+                    "d0 {d0}: {d:?} → {u:?} → {back:?}"
+                );
+            }
+        }
+    }
 }

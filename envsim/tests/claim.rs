@@ -3,7 +3,7 @@
 //! rule: no two UAVs claim the same cell.
 
 use rand::{Rng, SeedableRng};
-use uavnes_envsim::claim::ClaimRule;
+use uavnes_envsim::claim::{ClaimRule, ClaimTeacher, USERS_AT_FULL_POWER};
 use uavnes_envsim::layout::Xy;
 use uavnes_envsim::{Action, Env};
 use uavnes_shared::Config;
@@ -161,4 +161,76 @@ fn no_two_uavs_claim_the_same_cell() {
         }
     }
     assert!(steps_with_two_claims > 100, "{steps_with_two_claims}");
+}
+
+/// T(o_i) through the tanh mapping is the claim rule's flight computed from the environment:
+/// velocity (target − q)/Δt clipped to v_max, power by the claimed cell's users. Both offset
+/// codes, so the decoding of o_i is checked too.
+#[test]
+fn the_teacher_flies_to_the_claim_from_o_i_alone() {
+    for d0 in [0.0, 50.0] {
+        let c = ConfigBuilder::new()
+            .set("observation.claim=true")
+            .set(&format!("observation.offset_scale_m={d0}"))
+            .build()
+            .unwrap();
+        let teacher = ClaimTeacher::from_config(&c).expect("o_i carries the claim");
+        assert!(ClaimTeacher::from_config(&config(false)).is_none());
+        let mut env = Env::new(&c);
+        let n = env.dims.n_uavs;
+        let mut o = vec![0f32; env.dims.obs];
+        let mut rng = StreamRng::seed_from_u64(13);
+        let (mut flying, mut hovering) = (0, 0);
+        for seed in [4u64, 8] {
+            env.reset(seed);
+            loop {
+                let view = env.view();
+                for i in 0..n {
+                    env.observation(i, &mut o);
+                    let got = env.limits.from_tanh(teacher.action(&o));
+                    let q = env.uav_xy_m()[i];
+                    let want = match ClaimRule::OBSERVED.claim(&view, i) {
+                        Some(claim) => {
+                            let t = claim.target_xy_m;
+                            let dt = env.dt_s();
+                            let v = env
+                                .limits
+                                .clip_velocity([(t[0] - q[0]) / dt, (t[1] - q[1]) / dt]);
+                            let p = (f64::from(claim.users) / USERS_AT_FULL_POWER).clamp(0.1, 1.0);
+                            Action {
+                                v_mps: v,
+                                power_w: p * env.limits.p_max_w,
+                            }
+                        }
+                        None => Action {
+                            v_mps: [0.0, 0.0],
+                            power_w: 0.1 * env.limits.p_max_w,
+                        },
+                    };
+                    let dv = (got.v_mps[0] - want.v_mps[0]).hypot(got.v_mps[1] - want.v_mps[1]);
+                    assert!(
+                        dv < 1e-3,
+                        "d0 {d0} seed {seed} t {} uav {i}: {got:?} vs {want:?}",
+                        env.t()
+                    );
+                    assert!(
+                        (got.power_w - want.power_w).abs() < 1e-6,
+                        "{got:?} vs {want:?}"
+                    );
+                    if want.v_mps[0].hypot(want.v_mps[1]) < env.limits.v_max_mps {
+                        hovering += 1;
+                    } else {
+                        flying += 1;
+                    }
+                }
+                if env.step(&random_actions(&mut rng, n)).done {
+                    break;
+                }
+            }
+        }
+        assert!(
+            flying > 50 && hovering > 5,
+            "flying {flying}, near the target {hovering}"
+        );
+    }
 }

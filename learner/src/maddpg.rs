@@ -15,7 +15,10 @@
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
 //!    when `action_l2` > 0), the other agents' actions from the batch (or, with
 //!    `partner_actions = current`, from their current policies μ_j(o_j), as FACMAC does),
-//!    through the just-updated critic;
+//!    through the just-updated critic; with `teacher_weight` λ_T > 0, + λ_T·(1/B)Σ_b
+//!    m_b‖μ_i(o_i) − T(o_i)‖² towards the claim teacher T, m_b = 1 where
+//!    Q_i(…, T(o_i), …) > Q_i(…, μ_i(o_i), …) (the Q-filter of Nair et al. 2018: the teacher
+//!    pulls only where the critic rates it better);
 //! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ'. A shared μ
 //!    takes the mean of its N agents' ∇J_i, then one clip and one Adam step: the mean, not the
 //!    sum, so `actor_grad_clip` and `action_l2` keep the scale they have for one agent's loss
@@ -25,6 +28,7 @@
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
+use uavnes_envsim::claim::ClaimTeacher;
 use uavnes_shared::ActorMap;
 use uavnes_shared::config::{Config, CriticInput, PartnerActions, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
@@ -49,6 +53,9 @@ pub struct Hyper {
     /// λ of the λ·mean‖a_i‖² actor penalty.
     pub action_l2: f32,
     pub partner_actions: PartnerActions,
+    /// λ_T at update 0, and the update at which it has fallen to 0 (0: never).
+    pub teacher_weight: f32,
+    pub teacher_until_update: u64,
     pub priority: PriorityReduce,
     /// ε of the priority |δ| + ε.
     pub epsilon: f64,
@@ -67,8 +74,18 @@ impl Hyper {
             critic_grad_clip: m.critic_grad_clip as f32,
             action_l2: m.action_l2 as f32,
             partner_actions: m.partner_actions,
+            teacher_weight: m.teacher_weight as f32,
+            teacher_until_update: m.teacher_until_update,
             priority: m.priority,
             epsilon: c.replay.epsilon,
+        }
+    }
+
+    /// λ_T at update `u`.
+    pub fn teacher_weight_at(&self, u: u64) -> f32 {
+        match self.teacher_until_update {
+            0 => self.teacher_weight,
+            end => self.teacher_weight * (1.0 - u as f32 / end as f32).max(0.0),
         }
     }
 }
@@ -156,6 +173,8 @@ pub struct Maddpg {
     /// Q_i, one per agent.
     pub critics: Vec<TrainedNet>,
     pub updates: u64,
+    /// T of the λ_T term (Some when o_i carries the claim).
+    teacher: Option<ClaimTeacher>,
     buf: Buffers,
 }
 
@@ -169,6 +188,9 @@ struct Buffers {
     /// [s | a with a_i = μ_i(o_i)] of the actor update.
     x_pi: Vec<f32>,
     a_new: Vec<f32>,
+    /// T(o_i) of the batch, and Q_i with it in place of μ_i(o_i) (then the Q-filter's mask).
+    a_teacher: Vec<f32>,
+    q_teacher: Vec<f32>,
     obs: Vec<Vec<f32>>,
     next_obs: Vec<Vec<f32>>,
     rewards: Vec<Vec<f32>>,
@@ -214,6 +236,7 @@ impl Maddpg {
             actors,
             critics,
             updates: 0,
+            teacher: ClaimTeacher::from_config(c),
             buf: Buffers::default(),
         }
     }
@@ -392,6 +415,25 @@ impl Maddpg {
                     PartnerActions::Replay => &buf.x,
                     PartnerActions::Current => &buf.x_current,
                 });
+            let teacher_weight = self.hyper.teacher_weight_at(update);
+            let teacher = self.teacher.filter(|_| teacher_weight > 0.0);
+            if let Some(t) = teacher {
+                buf.a_teacher.clear();
+                for o in buf.obs[i].chunks_exact(d.obs) {
+                    buf.a_teacher.extend_from_slice(&t.action(o));
+                }
+                for r in 0..b {
+                    let at = r * xw + a_cols.start;
+                    buf.x_pi[at..at + ACTION_DIM]
+                        .copy_from_slice(&buf.a_teacher[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                }
+                buf.q_teacher.clear();
+                buf.q_teacher.extend_from_slice(critic.net.forward(
+                    &buf.x_pi,
+                    b,
+                    &mut buf.critic_cache,
+                ));
+            }
             for r in 0..b {
                 let at = r * xw + a_cols.start;
                 buf.x_pi[at..at + ACTION_DIM]
@@ -399,6 +441,12 @@ impl Maddpg {
             }
             let q_pi = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
+            if teacher.is_some() {
+                // From here on the Q-filter's mask m: 1 where T's action is rated higher.
+                for (q_t, q) in buf.q_teacher.iter_mut().zip(q_pi) {
+                    *q_t = f32::from(u8::from(*q_t > *q));
+                }
+            }
             if !actor_loss.is_finite() {
                 return Err(UpdateError::NonFinite {
                     what: "actor loss",
@@ -417,6 +465,16 @@ impl Maddpg {
                 let k = 2.0 * self.hyper.action_l2 / b as f32;
                 for (d, a) in buf.d_a.iter_mut().zip(&buf.a_new) {
                     *d += k * a;
+                }
+            }
+            // + λ_T·(1/B)Σ m‖a_i − T‖²: d/da = 2λ_T m (a − T)/B.
+            if teacher.is_some() {
+                let k = 2.0 * teacher_weight / b as f32;
+                for r in (0..b).filter(|&r| buf.q_teacher[r] > 0.0) {
+                    let cols = r * ACTION_DIM..(r + 1) * ACTION_DIM;
+                    for c in cols {
+                        buf.d_a[c] += k * (buf.a_new[c] - buf.a_teacher[c]);
+                    }
                 }
             }
             actor.backward(
@@ -677,6 +735,108 @@ mod tests {
         assert!(
             with < 0.5 * without,
             "mean |a| without penalty {without}, with {with}"
+        );
+    }
+
+    fn teacher_config(teacher_weight: f64, critic_lr: f64) -> Config {
+        ConfigBuilder::new()
+            .set("users.count=10")
+            .set("layout.rings=0")
+            .set("maddpg.gamma=0.0")
+            .set("maddpg.actor_hidden=[32]")
+            .set("maddpg.critic_hidden=[32]")
+            .set("maddpg.actor_lr=1e-3")
+            .set(&format!("maddpg.critic_lr={critic_lr}"))
+            .set("observation.claim=true")
+            .set("observation.offset_scale_m=50")
+            .set(&format!("maddpg.teacher_weight={teacher_weight}"))
+            .build()
+            .unwrap()
+    }
+
+    /// Actor 0 after one update on `batch` with a frozen critic, with and without the teacher;
+    /// `blind`: critic 0's first-layer weights of a_0 are zero, so Q_0 cannot tell T from μ_0.
+    fn actor_0_with_and_without_teacher(blind: bool, batch: &SampleBatch) -> (Vec<f32>, Vec<f32>) {
+        let c = teacher_config(1.0, 1e-30);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(8);
+        let mut with = Maddpg::new(&c, l.clone(), &mut rng);
+        if blind {
+            let n_in = with.critics[0].net.n_in();
+            let a0 = l.dims.critic_context(with.hyper.critic_input);
+            let hidden = with.critics[0].net.layer(0).1.len();
+            let w = with.critics[0].net.params_mut();
+            for o in 0..hidden {
+                w[o * n_in + a0..o * n_in + a0 + ACTION_DIM].fill(0.0);
+            }
+        }
+        let mut without = with.clone();
+        without.hyper.teacher_weight = 0.0;
+        with.update(batch, &mut Vec::new()).unwrap();
+        without.update(batch, &mut Vec::new()).unwrap();
+        (
+            with.actor_of(0).net.params().to_vec(),
+            without.actor_of(0).net.params().to_vec(),
+        )
+    }
+
+    #[test]
+    fn the_teacher_pulls_only_where_the_critic_rates_it_higher() {
+        let c = teacher_config(1.0, 1e-30);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(6);
+        let batch = random_batch(&l, &mut rng, 64, |_| 0.1);
+        let (with, without) = actor_0_with_and_without_teacher(true, &batch);
+        assert_eq!(
+            max_diff(&with, &without),
+            0.0,
+            "Q_0 rates T and μ_0 alike: the filter must let no row through"
+        );
+        let (with, without) = actor_0_with_and_without_teacher(false, &batch);
+        assert!(
+            max_diff(&with, &without) > 1e-5,
+            "a critic that sees a_0 rates T higher on some rows"
+        );
+    }
+
+    /// Mean ‖μ_0(o) − T(o)‖ over fresh rows after `updates` updates on rows that pay
+    /// −‖a_0 − T(o_0)‖², so the critic rates T best and the filter lets the teacher pull.
+    fn distance_to_teacher(teacher_weight: f64, updates: usize) -> f32 {
+        let c = teacher_config(teacher_weight, 1e-3);
+        let l = RowLayout::from_config(&c);
+        let teacher = ClaimTeacher::from_config(&c).unwrap();
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+        let gap = |row: &[f32], a: &[f32]| {
+            let t = teacher.action(&row[l.agent_obs(0)]);
+            a.iter().zip(t).map(|(x, y)| (x - y).powi(2)).sum::<f32>()
+        };
+        let mut pr = Vec::new();
+        for _ in 0..updates {
+            let batch = random_batch(&l, &mut rng, 32, |row| -gap(row, &row[l.agent_action(0)]));
+            m.update(&batch, &mut pr).unwrap();
+        }
+        let test = random_batch(&l, &mut rng, 256, |_| 0.0);
+        let mut sc = uavnes_shared::nn::Scratch::new(m.actor_of(0).net.shape());
+        let mut out = [0f32; 3];
+        let mut sum = 0.0;
+        for r in test.rows.chunks(l.len) {
+            m.actor_of(0)
+                .net
+                .forward_one(&r[l.agent_obs(0)], &mut sc, &mut out);
+            sum += gap(r, &out).sqrt();
+        }
+        sum / 256.0
+    }
+
+    #[test]
+    fn the_teacher_pulls_the_actor_towards_its_actions() {
+        let start = distance_to_teacher(0.0, 1);
+        let alone = distance_to_teacher(0.0, 1500);
+        let taught = distance_to_teacher(5.0, 1500);
+        assert!(
+            taught < 0.8 * alone && taught < 0.6 * start,
+            "‖μ_0 − T‖: at the start {start}, after 1500 updates by the critic alone {alone}, with the teacher {taught}"
         );
     }
 }

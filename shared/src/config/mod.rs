@@ -325,6 +325,15 @@ pub struct Maddpg {
     /// 2020): the UAVs are alike and o_i is agent-relative, so μ learns from N× the data.
     pub share_actor: bool,
     pub partner_actions: PartnerActions,
+    /// λ_T of the actor's λ_T·mean‖μ_i(o_i) − T(o_i)‖² towards the claim teacher T
+    /// (envsim's `claim::ClaimTeacher`, a rule of o_i alone; needs `observation.claim`), on the
+    /// rows where the critic rates T's action above μ_i's (the Q-filter of Nair et al. 2018).
+    /// 0: the paper's loss.
+    #[serde(default)]
+    pub teacher_weight: f64,
+    /// λ_T falls linearly to 0 at this update; 0: λ_T stays.
+    #[serde(default)]
+    pub teacher_until_update: u64,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,

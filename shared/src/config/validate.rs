@@ -305,6 +305,14 @@ impl Config {
         c.positive("maddpg.actor_grad_clip", m.actor_grad_clip);
         c.positive("maddpg.critic_grad_clip", m.critic_grad_clip);
         c.non_negative("maddpg.action_l2", m.action_l2);
+        c.non_negative("maddpg.teacher_weight", m.teacher_weight);
+        if m.teacher_weight > 0.0 && !self.observation.claim {
+            c.inconsistent(
+                "maddpg.teacher_weight",
+                "the teacher reads the claimed target from o_i: set observation.claim = true"
+                    .into(),
+            );
+        }
         c.at_least_one("maddpg.updates_per_publish", m.updates_per_publish.into());
         match m.lr_schedule {
             LrSchedule::Constant => {}
