@@ -3,12 +3,13 @@
 //! positions, the unserved cells' user centroids and counts, its nearest users), against
 //! KNN-Fixed, which clusters every sleeping-cell user. docs/experiments.md has the numbers.
 //!
-//! `cargo run --release -p uavnes-envsim --example local_heuristic [EPISODES]` (default 15,
-//! evaluation seed 1: the main job's evaluation episodes).
+//! `cargo run --release -p uavnes-envsim --example local_heuristic [EPISODES [SEED]]` (default
+//! 15 and evaluation seed 1: the main job's evaluation episodes; `train --seed S` evaluates at
+//! seed S).
 
 use uavnes_envsim::action::Action;
 use uavnes_envsim::baselines::{KnnFixed, Policy};
-use uavnes_envsim::claim::ClaimRule;
+use uavnes_envsim::claim::{Assignment, ClaimRule, USERS_AT_FULL_POWER};
 use uavnes_envsim::env::Env;
 use uavnes_envsim::evaluation::evaluate;
 use uavnes_shared::Config;
@@ -55,10 +56,14 @@ fn main() {
         .nth(1)
         .map(|s| s.parse().expect("EPISODES: a positive integer"))
         .unwrap_or(15);
+    let seed: u64 = std::env::args()
+        .nth(2)
+        .map(|s| s.parse().expect("SEED: a non-negative integer"))
+        .unwrap_or(1);
     let line = |name: &str, p: &mut dyn Policy| {
-        let s = evaluate(&c, p, episodes, 1, |_| {}).summary();
+        let s = evaluate(&c, p, episodes, seed, |_| {}).summary();
         println!(
-            "{name:<58} coverage {:5.1} %  reward/step {:.4}  UAV energy {:5.1} kJ",
+            "{name:<66} coverage {:5.1} %  reward/step {:.4}  UAV energy {:5.1} kJ",
             100.0 * s.coverage.mean,
             s.reward_per_step.mean,
             s.uav_energy_j.mean / 1e3
@@ -73,6 +78,7 @@ fn main() {
             "claim among 4 observed cells by users / distance",
             Claim {
                 rule: ClaimRule {
+                    assignment: Assignment::NearestOwns,
                     cells: Some(4),
                     distance_scale_m: 1e-9,
                     shift_radius_m: None,
@@ -84,6 +90,7 @@ fn main() {
             "claim among 4 observed cells by users / (1 + d / 300 m)",
             Claim {
                 rule: ClaimRule {
+                    assignment: Assignment::NearestOwns,
                     cells: Some(4),
                     distance_scale_m: 300.0,
                     shift_radius_m: None,
@@ -95,6 +102,7 @@ fn main() {
             "claim among all 21 cells by users / (1 + d / 1 km)",
             Claim {
                 rule: ClaimRule {
+                    assignment: Assignment::NearestOwns,
                     cells: None,
                     distance_scale_m: 1000.0,
                     shift_radius_m: None,
@@ -106,6 +114,7 @@ fn main() {
             "  + mean shift to the 5 nearest users within 200 m",
             Claim {
                 rule: ClaimRule {
+                    assignment: Assignment::NearestOwns,
                     cells: None,
                     distance_scale_m: 1000.0,
                     shift_radius_m: Some(200.0),
@@ -117,11 +126,36 @@ fn main() {
             "  + power by the cell's users (full at 4)",
             Claim {
                 rule: ClaimRule {
+                    assignment: Assignment::NearestOwns,
                     cells: None,
                     distance_scale_m: 1000.0,
                     shift_radius_m: Some(200.0),
                 },
                 users_at_full_power: Some(4.0),
+            },
+        ),
+        (
+            "greedy matching of UAVs to all cells by users / (1 + d / 1 km)",
+            Claim {
+                rule: ClaimRule::OBSERVED,
+                users_at_full_power: None,
+            },
+        ),
+        (
+            "  + power by the cell's users (the teacher of --preset teacher)",
+            Claim {
+                rule: ClaimRule::OBSERVED,
+                users_at_full_power: Some(USERS_AT_FULL_POWER),
+            },
+        ),
+        (
+            "  + mean shift to the 5 nearest users within 200 m",
+            Claim {
+                rule: ClaimRule {
+                    shift_radius_m: Some(200.0),
+                    ..ClaimRule::OBSERVED
+                },
+                users_at_full_power: Some(USERS_AT_FULL_POWER),
             },
         ),
     ] {

@@ -1,20 +1,36 @@
 //! Which unserved cell a UAV claims, decided from what o_i (with `observation.clusters`)
 //! shows: its own position, the partners' positions, and the unserved cells' user centroids
-//! and counts. A partner nearer to a cell's centroid owns it, so the fleet spreads over
-//! different cells without talking. `observation.claim` appends the claimed target to o_i
+//! and counts. Every UAV computes the same assignment of cells to UAVs from those values, so
+//! the fleet spreads over different cells without talking. `observation.claim` appends the claimed target to o_i
 //! (docs/scenario.md), and `examples/local_heuristic.rs` flies to it as a fixed policy.
 
 use crate::layout::{Layout, Xy};
 use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
 use uavnes_shared::Config;
+use uavnes_shared::config::MAX_UAVS;
 use uavnes_shared::dims::{Dims, PER_CLAIM};
 
-/// The rule: among the `cells` nearest unserved cells (None: all), take the one of most
-/// users / (1 + d / `distance_scale_m`) that no partner is nearer to; once within
-/// `shift_radius_m` of its centroid, aim at the mean of the nearest observed users instead
-/// (one mean-shift step towards the local density peak).
+/// How the UAVs share the unserved cells out. Both are computed by every UAV from the same
+/// observed values, so the UAVs agree without talking.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Assignment {
+    /// A cell belongs to the UAV nearest to its users' mean position (ties to the lower UAV
+    /// index); each UAV takes the best-scored cell it owns, and a UAV that owns none idles.
+    NearestOwns,
+    /// Greedy matching: the (UAV, cell) pair of highest score is matched first, then the best
+    /// pair among the unmatched UAVs and cells, and so on (ties to the lower UAV, then cell,
+    /// index). Every UAV gets a cell while cells last.
+    GreedyMatching,
+}
+
+/// The rule: among the `cells` nearest unserved cells (None: all), score each cell k seen from
+/// UAV i as users_k / (1 + d_ik / `distance_scale_m`) and share them out by `assignment`;
+/// once within `shift_radius_m` of its cell's centroid, aim at the mean of the nearest observed
+/// users instead (one mean-shift step towards the local density peak). `cells` limits only
+/// [`Assignment::NearestOwns`], which looks at UAV i's own neighbourhood.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClaimRule {
+    pub assignment: Assignment,
     pub cells: Option<usize>,
     pub distance_scale_m: f64,
     pub shift_radius_m: Option<f64>,
@@ -33,46 +49,30 @@ pub struct Claim {
 impl ClaimRule {
     /// The rule `observation.claim` observes (the best of `examples/local_heuristic.rs`).
     pub const OBSERVED: ClaimRule = ClaimRule {
+        assignment: Assignment::GreedyMatching,
         cells: None,
         distance_scale_m: 1000.0,
-        shift_radius_m: Some(200.0),
+        shift_radius_m: None,
     };
 
-    /// UAV i's claim, or None when every unserved cell has a nearer partner (or none is left).
-    /// Allocation-free: it runs inside every observation.
+    fn score(&self, v: &View, uav: usize, k: usize) -> f64 {
+        let (q, c) = (v.uav_xy_m[uav], v.cell_centroid_xy_m[k]);
+        f64::from(v.cell_unserved[k]) / (1.0 + dist(q, c) / self.distance_scale_m)
+    }
+
+    /// UAV i's claim, or None when no unserved cell is left for it. Allocation-free: it runs
+    /// inside every observation.
     pub fn claim(&self, v: &View, i: usize) -> Option<Claim> {
+        let k = match self.assignment {
+            Assignment::NearestOwns => self.nearest_owns(v, i),
+            Assignment::GreedyMatching => self.greedy_matching(v, i),
+        }?;
         let q = v.uav_xy_m[i];
-        let dist = |a: Xy, b: Xy| (a[0] - b[0]).hypot(a[1] - b[1]);
-        let owned_by_partner = |k: usize, mine: f64| {
-            let c = v.cell_centroid_xy_m[k];
-            (0..v.uav_xy_m.len()).any(|j| {
-                let theirs = dist(v.uav_xy_m[j], c);
-                j != i && (theirs < mine || (theirs == mine && j < i))
-            })
-        };
-        let score =
-            |d: f64, k: usize| f64::from(v.cell_unserved[k]) / (1.0 + d / self.distance_scale_m);
-        let mut best: Option<(f64, f64, usize)> = None;
-        let mut consider = |d: f64, k: usize| {
-            if v.cell_unserved[k] == 0 || owned_by_partner(k, d) {
-                return;
-            }
-            let s = score(d, k);
-            if best.is_none_or(|(b, _, _)| s > b) {
-                best = Some((s, d, k));
-            }
-        };
-        match self.cells {
-            None => (0..v.cell_unserved.len())
-                .for_each(|k| consider(dist(q, v.cell_centroid_xy_m[k]), k)),
-            Some(n) => {
-                let (near, m) = v.nearest_clusters_k(q, n.min(MAX_SLOTS));
-                near[..m].iter().for_each(|&(d, k)| consider(d, k));
-            }
-        }
-        let (_, d, k) = best?;
         let mut target_xy_m = v.cell_centroid_xy_m[k];
-        if self.shift_radius_m.is_some_and(|r| d < r) {
+        if self
+            .shift_radius_m
+            .is_some_and(|r| dist(q, target_xy_m) < r)
+        {
             let (near, m) = v.nearest_users(q);
             if m > 0 {
                 let sum = near[..m].iter().fold([0.0, 0.0], |s, &(_, j)| {
@@ -87,6 +87,67 @@ impl ClaimRule {
             users: v.cell_unserved[k],
         })
     }
+
+    fn nearest_owns(&self, v: &View, i: usize) -> Option<usize> {
+        let q = v.uav_xy_m[i];
+        let owned_by_partner = |k: usize, mine: f64| {
+            let c = v.cell_centroid_xy_m[k];
+            (0..v.uav_xy_m.len()).any(|j| {
+                let theirs = dist(v.uav_xy_m[j], c);
+                j != i && (theirs < mine || (theirs == mine && j < i))
+            })
+        };
+        let mut best: Option<(f64, usize)> = None;
+        let mut consider = |d: f64, k: usize| {
+            if v.cell_unserved[k] == 0 || owned_by_partner(k, d) {
+                return;
+            }
+            let s = self.score(v, i, k);
+            if best.is_none_or(|(b, _)| s > b) {
+                best = Some((s, k));
+            }
+        };
+        match self.cells {
+            None => (0..v.cell_unserved.len())
+                .for_each(|k| consider(dist(q, v.cell_centroid_xy_m[k]), k)),
+            Some(n) => {
+                let (near, m) = v.nearest_clusters_k(q, n.min(MAX_SLOTS));
+                near[..m].iter().for_each(|&(d, k)| consider(d, k));
+            }
+        }
+        best.map(|(_, k)| k)
+    }
+
+    fn greedy_matching(&self, v: &View, i: usize) -> Option<usize> {
+        let n = v.uav_xy_m.len().min(MAX_UAVS as usize);
+        let mut matched_uav = [false; MAX_UAVS as usize];
+        let mut taken = [usize::MAX; MAX_UAVS as usize];
+        for round in 0..n {
+            let mut best: Option<(f64, usize, usize)> = None;
+            for u in (0..n).filter(|&u| !matched_uav[u]) {
+                for k in 0..v.cell_unserved.len() {
+                    if v.cell_unserved[k] == 0 || taken[..round].contains(&k) {
+                        continue;
+                    }
+                    let s = self.score(v, u, k);
+                    if best.is_none_or(|(b, _, _)| s > b) {
+                        best = Some((s, u, k));
+                    }
+                }
+            }
+            let (_, u, k) = best?;
+            if u == i {
+                return Some(k);
+            }
+            matched_uav[u] = true;
+            taken[round] = k;
+        }
+        None
+    }
+}
+
+fn dist(a: Xy, b: Xy) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 /// The claim rule as a policy of o_i alone (the teacher of `maddpg.teacher_weight`): it reads

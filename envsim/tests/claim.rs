@@ -1,6 +1,6 @@
 //! The claimed target of o_i (`observation.claim`), checked against a direct recomputation
-//! from the environment's users and cells, and the property that makes it a coordination
-//! rule: no two UAVs claim the same cell.
+//! from the environment's users and cells, and the properties that make it a coordination
+//! rule: no two UAVs claim the same cell, and none idles while an unserved cell is left.
 
 use rand::{Rng, SeedableRng};
 use uavnes_envsim::claim::{ClaimRule, ClaimTeacher, USERS_AT_FULL_POWER};
@@ -22,10 +22,9 @@ fn dist(a: Xy, b: Xy) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
-/// UAV i's claimed cell by the rule's definition, written out with allocation and sorting:
-/// the unserved cells sorted by score (users / (1 + d / 1 km)), the best that no partner is
-/// nearer to.
-fn expected_cell(env: &Env, i: usize) -> Option<(usize, Xy, u32)> {
+/// Per unserved cell: its index, its users' mean position and their number, from the
+/// users' positions and home cells.
+fn unserved_cells(env: &Env) -> Vec<(usize, Xy, u32)> {
     let k = env.cell_states().len();
     let mut sum = vec![[0.0f64; 2]; k];
     let mut n = vec![0u32; k];
@@ -37,23 +36,40 @@ fn expected_cell(env: &Env, i: usize) -> Option<(usize, Xy, u32)> {
             n[c] += 1;
         }
     }
-    let uavs = env.uav_xy_m();
-    let q = uavs[i];
-    let mut cells: Vec<(f64, usize, Xy)> = (0..k)
+    (0..k)
         .filter(|&c| n[c] > 0)
         .map(|c| {
-            let at = [sum[c][0] / f64::from(n[c]), sum[c][1] / f64::from(n[c])];
-            (f64::from(n[c]) / (1.0 + dist(q, at) / 1000.0), c, at)
+            (
+                c,
+                [sum[c][0] / f64::from(n[c]), sum[c][1] / f64::from(n[c])],
+                n[c],
+            )
         })
-        .filter(|&(_, _, at)| {
-            let mine = dist(q, at);
-            (0..uavs.len())
-                .all(|j| j == i || dist(uavs[j], at) > mine || (dist(uavs[j], at) == mine && j > i))
-        })
-        .collect();
-    // Highest score first; equal scores to the lower cell index, as the rule scans.
-    cells.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    cells.first().map(|&(_, c, at)| (c, at, n[c]))
+        .collect()
+}
+
+/// Every UAV's claimed cell by the rule's definition, written out with allocation and sorting:
+/// all (UAV, cell) pairs sorted by score users / (1 + d / 1 km), highest first (ties to the
+/// lower UAV, then cell, index), matched greedily.
+fn expected_cells(env: &Env) -> Vec<Option<(usize, Xy, u32)>> {
+    let cells = unserved_cells(env);
+    let uavs = env.uav_xy_m();
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, q) in uavs.iter().enumerate() {
+        for (slot, &(_, at, users)) in cells.iter().enumerate() {
+            pairs.push((f64::from(users) / (1.0 + dist(*q, at) / 1000.0), i, slot));
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut out = vec![None; uavs.len()];
+    let mut taken = vec![false; cells.len()];
+    for (_, i, slot) in pairs {
+        if out[i].is_none() && !taken[slot] {
+            out[i] = Some(cells[slot]);
+            taken[slot] = true;
+        }
+    }
+    out
 }
 
 fn random_actions(rng: &mut StreamRng, n: usize) -> Vec<Action> {
@@ -73,19 +89,20 @@ fn the_claim_matches_a_recomputation_and_is_appended_to_o_i() {
     let n = env.dims.n_uavs;
     let (mut o, mut po) = (vec![0f32; env.dims.obs], vec![0f32; paper.dims.obs]);
     let mut rng = StreamRng::seed_from_u64(5);
-    let (mut claims, mut shifted, mut none) = (0, 0, 0);
+    let (mut claims, mut none) = (0, 0);
     for seed in [2u64, 7, 19] {
         env.reset(seed);
         paper.reset(seed);
         loop {
             let view = env.view();
+            let expected = expected_cells(&env);
             for i in 0..n {
                 env.observation(i, &mut o);
                 paper.observation(i, &mut po);
                 assert_eq!(&o[..po.len()], &po[..], "prefix = o_i without the claim");
                 let tail = &o[po.len()..];
                 let got = ClaimRule::OBSERVED.claim(&view, i);
-                match (expected_cell(&env, i), got) {
+                match (expected[i], got) {
                     (None, None) => {
                         none += 1;
                         assert_eq!(tail, [0.0; PER_CLAIM], "no claim is zero");
@@ -95,11 +112,7 @@ fn the_claim_matches_a_recomputation_and_is_appended_to_o_i() {
                         assert_eq!(c.cell, cell, "seed {seed} t {} uav {i}", env.t());
                         assert_eq!(c.users, users);
                         let q = env.uav_xy_m()[i];
-                        if dist(q, centroid) >= 200.0 {
-                            assert!(dist(c.target_xy_m, centroid) < 1e-6, "far: the centroid");
-                        } else if dist(c.target_xy_m, centroid) > 1e-6 {
-                            shifted += 1;
-                        }
+                        assert!(dist(c.target_xy_m, centroid) < 1e-6, "the centroid");
                         let w = view.half_width_m;
                         let want = [
                             (c.target_xy_m[0] - q[0]) / w,
@@ -126,14 +139,11 @@ fn the_claim_matches_a_recomputation_and_is_appended_to_o_i() {
             }
         }
     }
-    assert!(
-        claims > 300 && shifted > 0,
-        "claims {claims}, shifted {shifted}, none {none}"
-    );
+    assert!(claims > 300, "claims {claims}, none {none}");
 }
 
 #[test]
-fn no_two_uavs_claim_the_same_cell() {
+fn every_uav_claims_a_cell_of_its_own_while_cells_last() {
     let mut env = Env::new(&config(true));
     let n = env.dims.n_uavs;
     let mut rng = StreamRng::seed_from_u64(9);
@@ -154,6 +164,9 @@ fn no_two_uavs_claim_the_same_cell() {
                 "seed {seed} t {}: {cells:?}",
                 env.t()
             );
+            // The matching leaves no UAV idle while an unserved cell is left.
+            let unserved = unserved_cells(&env).len();
+            assert_eq!(cells.len(), n.min(unserved), "seed {seed} t {}", env.t());
             steps_with_two_claims += usize::from(cells.len() >= 2);
             if env.step(&random_actions(&mut rng, n)).done {
                 break;

@@ -517,6 +517,30 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
     assert!(o.stdout.contains("episodes = 10\n"), "{}", o.stdout);
     refused(
         &["config", "show", "--preset", "nope"],
-        "unknown preset `nope` (known: paper)",
+        "unknown preset `nope` (known: paper, teacher)",
+    );
+}
+
+#[test]
+fn the_teacher_preset_turns_on_the_claim_and_the_teacher() {
+    let o = ok(&["config", "show", "--preset", "teacher"]);
+    for line in [
+        "claim = true\n",
+        "offset_scale_m = 50.0\n",
+        "teacher_weight = 5.0\n",
+    ] {
+        assert!(o.stdout.contains(line), "no {line:?} in\n{}", o.stdout);
+    }
+    // The teacher reads the claim from o_i: without it, the run is refused.
+    refused(
+        &[
+            "config",
+            "show",
+            "--preset",
+            "teacher",
+            "--set",
+            "observation.claim=false",
+        ],
+        "maddpg.teacher_weight",
     );
 }

@@ -7,7 +7,10 @@ use toml::{Table, Value};
 pub const DEFAULT_TOML: &str = include_str!("default.toml");
 
 /// Named overlays, compiled in like the defaults: `--preset NAME` merges one before any file.
-pub const PRESETS: [(&str, &str); 1] = [("paper", include_str!("presets/paper.toml"))];
+pub const PRESETS: [(&str, &str); 2] = [
+    ("paper", include_str!("presets/paper.toml")),
+    ("teacher", include_str!("presets/teacher.toml")),
+];
 
 /// Builds a [`Config`] from the defaults and the user's changes. Only `build` can produce a
 /// `Config`, and it validates: an invalid configuration is not representable past this point.
