@@ -8,7 +8,8 @@
 //! [`ActorMap`] says which network agent i acts with, and every step below goes through it.
 //! One update, on a batch B drawn from the joint prioritized replay:
 //!
-//! 1. a'_j = μ'_j(o'_j) for every j (target actors);
+//! 1. a'_j = μ'_j(o'_j) for every j (target actors); with `target_noise` σ̃ > 0,
+//!    + clip(N(0, σ̃²), −c, c), kept in [−1, 1] (TD3's target policy smoothing);
 //! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics). Episodes end only by the time
 //!    limit T, a truncation: the target bootstraps through it (the state carries no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
@@ -19,7 +20,8 @@
 //!    m_b‖μ_i(o_i) − T(o_i)‖² towards the claim teacher T, m_b = 1 where
 //!    Q_i(…, T(o_i), …) > Q_i(…, μ_i(o_i), …) (the Q-filter of Nair et al. 2018: the teacher
 //!    pulls only where the critic rates it better);
-//! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ'. A shared μ
+//! 5. gradients clipped to a norm, Adam steps, Polyak targets θ' ← τθ + (1 − τ)θ'; with
+//!    `policy_delay` d > 1, steps 4–5 run on every d-th update only (TD3's delay). A shared μ
 //!    takes the mean of its N agents' ∇J_i, then one clip and one Adam step: the mean, not the
 //!    sum, so `actor_grad_clip` and `action_l2` keep the scale they have for one agent's loss
 //!    (Adam itself is blind to the factor; the clip is not);
@@ -27,12 +29,14 @@
 
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
 use uavnes_envsim::claim::ClaimTeacher;
 use uavnes_shared::ActorMap;
 use uavnes_shared::config::{Config, CriticInput, PartnerActions, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
+use uavnes_shared::streams::{StreamRng, mix64};
 use uavnes_shared::transition::RowLayout;
 
 /// Bound of the uniform init of both heads.
@@ -56,6 +60,10 @@ pub struct Hyper {
     /// λ_T at update 0, and the update at which it has fallen to 0 (0: never).
     pub teacher_weight: f32,
     pub teacher_until_update: u64,
+    /// σ̃ and c of the target policy smoothing, d of the delayed policy updates.
+    pub target_noise: f32,
+    pub target_noise_clip: f32,
+    pub policy_delay: u64,
     pub priority: PriorityReduce,
     /// ε of the priority |δ| + ε.
     pub epsilon: f64,
@@ -76,6 +84,9 @@ impl Hyper {
             partner_actions: m.partner_actions,
             teacher_weight: m.teacher_weight as f32,
             teacher_until_update: m.teacher_until_update,
+            target_noise: m.target_noise as f32,
+            target_noise_clip: m.target_noise_clip as f32,
+            policy_delay: u64::from(m.policy_delay),
             priority: m.priority,
             epsilon: c.replay.epsilon,
         }
@@ -175,6 +186,9 @@ pub struct Maddpg {
     pub updates: u64,
     /// T of the λ_T term (Some when o_i carries the claim).
     teacher: Option<ClaimTeacher>,
+    /// Seeds the target smoothing noise of update u as mix64(seed ^ u), so a resumed run
+    /// draws what an uninterrupted one would. Drawn only when σ̃ > 0.
+    target_noise_seed: u64,
     buf: Buffers,
 }
 
@@ -229,6 +243,11 @@ impl Maddpg {
             );
             critics.push(TrainedNet::new(critic, hyper.critic_lr));
         }
+        let target_noise_seed = if hyper.target_noise > 0.0 {
+            rng.next_u64()
+        } else {
+            0
+        };
         Maddpg {
             layout,
             hyper,
@@ -237,6 +256,7 @@ impl Maddpg {
             critics,
             updates: 0,
             teacher: ClaimTeacher::from_config(c),
+            target_noise_seed,
             buf: Buffers::default(),
         }
     }
@@ -327,7 +347,10 @@ impl Maddpg {
                 buf.rewards[i][r] = row[l.reward.start + i];
             }
         }
-        // 1. Target actions a'_j = μ'_j(o'_j) into x_next.
+        // 1. Target actions a'_j = μ'_j(o'_j) into x_next (TD3: + clipped noise, kept in
+        //    [−1, 1]).
+        let mut smoothing = (self.hyper.target_noise > 0.0)
+            .then(|| StreamRng::seed_from_u64(mix64(self.target_noise_seed ^ self.updates)));
         for j in 0..n {
             let a_next = self.actors[self.actor_map.net(j)].target.forward(
                 &buf.next_obs[j],
@@ -336,10 +359,18 @@ impl Maddpg {
             );
             for r in 0..b {
                 let at = r * xw + a_at + j * ACTION_DIM;
-                buf.x_next[at..at + ACTION_DIM]
-                    .copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                let dst = &mut buf.x_next[at..at + ACTION_DIM];
+                dst.copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
+                if let Some(rng) = smoothing.as_mut() {
+                    let (sigma, c) = (self.hyper.target_noise, self.hyper.target_noise_clip);
+                    for a in dst.iter_mut() {
+                        let e: f32 = StandardNormal.sample(rng);
+                        *a = (*a + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0);
+                    }
+                }
             }
         }
+        let actor_turn = self.updates % self.hyper.policy_delay == 0;
         if self.hyper.partner_actions == PartnerActions::Current {
             buf.x_current.clear();
             buf.x_current.extend_from_slice(&buf.x);
@@ -400,6 +431,9 @@ impl Maddpg {
             critic.step(&mut buf.grad, self.hyper.critic_grad_clip);
             stats.critic_loss.push(loss);
             stats.q_mean.push(q_sum / b as f32);
+            if !actor_turn {
+                continue;
+            }
 
             // 4. Actor: replace a_i in x by μ_i(o_i), ascend Q_i; ∇J_i is added to the
             //    gradient of agent i's actor network, stepped after every agent (5).
@@ -485,15 +519,17 @@ impl Maddpg {
             );
             stats.actor_loss.push(actor_loss);
         }
-        // 5. Each actor network steps once, on the mean gradient of the agents acting with it.
-        let mean = 1.0 / self.actor_map.agents_per_net() as f32;
-        for (actor, grad) in self.actors.iter_mut().zip(&mut buf.actor_grads) {
-            grad.iter_mut().for_each(|g| *g *= mean);
-            actor.step(grad, self.hyper.actor_grad_clip);
-        }
-        // Polyak targets.
-        for t in self.actors.iter_mut().chain(&mut self.critics) {
-            polyak(t.target.params_mut(), t.net.params(), self.hyper.tau);
+        // 5. Each actor network steps once, on the mean gradient of the agents acting with it;
+        //    then the Polyak targets. Both on every d-th update only (TD3's delay; d = 1 each).
+        if actor_turn {
+            let mean = 1.0 / self.actor_map.agents_per_net() as f32;
+            for (actor, grad) in self.actors.iter_mut().zip(&mut buf.actor_grads) {
+                grad.iter_mut().for_each(|g| *g *= mean);
+                actor.step(grad, self.hyper.actor_grad_clip);
+            }
+            for t in self.actors.iter_mut().chain(&mut self.critics) {
+                polyak(t.target.params_mut(), t.net.params(), self.hyper.tau);
+            }
         }
         // 6. Priorities.
         priorities.clear();
@@ -837,6 +873,92 @@ mod tests {
         assert!(
             taught < 0.8 * alone && taught < 0.6 * start,
             "‖μ_0 − T‖: at the start {start}, after 1500 updates by the critic alone {alone}, with the teacher {taught}"
+        );
+    }
+
+    fn td3_config(sets: &[&str]) -> Config {
+        let mut b = ConfigBuilder::new()
+            .set("users.count=10")
+            .set("layout.rings=0")
+            .set("maddpg.actor_hidden=[16]")
+            .set("maddpg.critic_hidden=[32]");
+        for s in sets {
+            b = b.set(s);
+        }
+        b.build().unwrap()
+    }
+
+    #[test]
+    fn with_a_policy_delay_the_actors_and_targets_step_on_every_dth_update() {
+        let c = td3_config(&["maddpg.policy_delay=2"]);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(2);
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+        let snapshot = |m: &Maddpg| {
+            (
+                m.actors[0].net.params().to_vec(),
+                m.actors[0].target.params().to_vec(),
+                m.critics[0].net.params().to_vec(),
+                m.critics[0].target.params().to_vec(),
+            )
+        };
+        for update in 0..4 {
+            let batch = random_batch(&l, &mut rng, 32, |row| row[0]);
+            let before = snapshot(&m);
+            let stats = m.update(&batch, &mut Vec::new()).unwrap();
+            let after = snapshot(&m);
+            let moved = |a: &[f32], b: &[f32]| max_diff(a, b) > 0.0;
+            assert!(
+                moved(&before.2, &after.2),
+                "update {update}: the critic steps"
+            );
+            let turn = update % 2 == 0;
+            assert_eq!(moved(&before.0, &after.0), turn, "update {update}: actor");
+            assert_eq!(
+                moved(&before.1, &after.1),
+                turn,
+                "update {update}: actor target"
+            );
+            assert_eq!(
+                moved(&before.3, &after.3),
+                turn,
+                "update {update}: critic target"
+            );
+            assert_eq!(stats.actor_loss.is_empty(), !turn);
+        }
+    }
+
+    /// Critic 0 after one update on `batch` with these settings, from the same initial nets.
+    fn critic_0_after_update(sets: &[&str], batch: &SampleBatch) -> Vec<f32> {
+        let c = td3_config(sets);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+        let mut m = Maddpg::new(&c, RowLayout::from_config(&c), &mut rng);
+        m.update(batch, &mut Vec::new()).unwrap();
+        m.critics[0].net.params().to_vec()
+    }
+
+    #[test]
+    fn target_smoothing_noise_moves_the_td_target_within_its_clip() {
+        let c = td3_config(&[]);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let plain = critic_0_after_update(&[], &batch);
+        let noisy = critic_0_after_update(&["maddpg.target_noise=0.2"], &batch);
+        let clipped = critic_0_after_update(
+            &["maddpg.target_noise=0.2", "maddpg.target_noise_clip=0.0"],
+            &batch,
+        );
+        assert!(max_diff(&plain, &noisy) > 0.0, "σ̃ = 0.2 changes y_i");
+        assert_eq!(
+            max_diff(&plain, &clipped),
+            0.0,
+            "a clip of 0 leaves no noise"
+        );
+        // Deterministic: the same update draws the same noise.
+        assert_eq!(
+            noisy,
+            critic_0_after_update(&["maddpg.target_noise=0.2"], &batch)
         );
     }
 }

@@ -13,6 +13,8 @@ pub struct Totals {
     critic_loss: f64,
     actor_loss: f64,
     n: u64,
+    /// Updates that stepped the actors.
+    n_actor: u64,
     /// Exponential moving averages for the progress bar.
     pub coverage_ema: f64,
     pub reward_ema: f64,
@@ -22,22 +24,25 @@ impl Totals {
     pub fn add_update(&mut self, s: &UpdateStats) {
         let k = s.critic_loss.len().max(1) as f64;
         self.critic_loss += s.critic_loss.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
-        self.actor_loss += s.actor_loss.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
+        // With a policy delay d > 1 the actors step on every d-th update only.
+        if !s.actor_loss.is_empty() {
+            let k = s.actor_loss.len() as f64;
+            self.actor_loss += s.actor_loss.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
+            self.n_actor += 1;
+        }
         self.n += 1;
     }
 
     fn take_losses(&mut self) -> (f64, f64) {
-        let out = if self.n == 0 {
-            (f64::NAN, f64::NAN)
-        } else {
-            (
-                self.critic_loss / self.n as f64,
-                self.actor_loss / self.n as f64,
-            )
-        };
+        let mean = |sum: f64, n: u64| if n == 0 { f64::NAN } else { sum / n as f64 };
+        let out = (
+            mean(self.critic_loss, self.n),
+            mean(self.actor_loss, self.n_actor),
+        );
         self.critic_loss = 0.0;
         self.actor_loss = 0.0;
         self.n = 0;
+        self.n_actor = 0;
         out
     }
 }

@@ -334,6 +334,17 @@ pub struct Maddpg {
     /// λ_T falls linearly to 0 at this update; 0: λ_T stays.
     #[serde(default)]
     pub teacher_until_update: u64,
+    /// σ̃ of TD3's target policy smoothing (Fujimoto et al. 2018): the target actions a'_j get
+    /// clip(N(0, σ̃²), −c, c) before the critics' targets read them; 0: MADDPG's plain a'_j.
+    #[serde(default)]
+    pub target_noise: f64,
+    /// c of that clip.
+    #[serde(default = "default_target_noise_clip")]
+    pub target_noise_clip: f64,
+    /// d of TD3's delayed policy updates: the actors and every target network step on every
+    /// d-th update, the critics on each; 1: MADDPG.
+    #[serde(default = "default_policy_delay")]
+    pub policy_delay: u32,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,
@@ -482,4 +493,12 @@ fn join_errors(errors: &[FieldError]) -> String {
         .map(ToString::to_string)
         .collect::<Vec<_>>()
         .join("; ")
+}
+
+fn default_target_noise_clip() -> f64 {
+    0.5
+}
+
+fn default_policy_delay() -> u32 {
+    1
 }
