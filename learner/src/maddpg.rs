@@ -10,7 +10,8 @@
 //!
 //! 1. a'_j = μ'_j(o'_j) for every j (target actors); with `target_noise` σ̃ > 0,
 //!    + clip(N(0, σ̃²), −c, c), kept in [−1, 1] (TD3's target policy smoothing);
-//! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics). Episodes end only by the time
+//! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics); with `twin_critics`,
+//!    y_i = r_i + γ·min(Q'_i¹, Q'_i²), and both critics learn it (TD3's clipped double Q). Episodes end only by the time
 //!    limit T, a truncation: the target bootstraps through it (the state carries no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
@@ -183,6 +184,8 @@ pub struct Maddpg {
     pub actors: Vec<TrainedNet>,
     /// Q_i, one per agent.
     pub critics: Vec<TrainedNet>,
+    /// Q_i², one per agent with `twin_critics`, else none.
+    pub critics2: Vec<TrainedNet>,
     pub updates: u64,
     /// T of the λ_T term (Some when o_i carries the claim).
     teacher: Option<ClaimTeacher>,
@@ -243,6 +246,21 @@ impl Maddpg {
             );
             critics.push(TrainedNet::new(critic, hyper.critic_lr));
         }
+        // Drawn after the networks above, so the default init does not move.
+        let critics2 = if c.maddpg.twin_critics {
+            (0..d.n_uavs)
+                .map(|_| {
+                    let q = Mlp::with_head_init(
+                        critic_shape(c, d.critic_input(c.maddpg.critic_input)),
+                        HeadInit::Uniform(HEAD_INIT),
+                        rng,
+                    );
+                    TrainedNet::new(q, hyper.critic_lr)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let target_noise_seed = if hyper.target_noise > 0.0 {
             rng.next_u64()
         } else {
@@ -254,6 +272,7 @@ impl Maddpg {
             actor_map,
             actors,
             critics,
+            critics2,
             updates: 0,
             teacher: ClaimTeacher::from_config(c),
             target_noise_seed,
@@ -275,7 +294,7 @@ impl Maddpg {
         for a in &mut self.actors {
             a.opt.set_lr(actor_lr as f32);
         }
-        for c in &mut self.critics {
+        for c in self.critics.iter_mut().chain(&mut self.critics2) {
             c.opt.set_lr(critic_lr as f32);
         }
     }
@@ -395,15 +414,39 @@ impl Maddpg {
         let mut stats = UpdateStats::default();
         let update = self.updates;
         for (i, critic) in self.critics.iter_mut().enumerate() {
-            // 2. y_i = r_i + γ Q'_i(s', a').
+            // 2. y_i = r_i + γ Q'_i(s', a') (twin: γ min(Q'_i¹, Q'_i²)); Q_i² learns it here.
             let q_next = critic.target.forward(&buf.x_next, b, &mut buf.critic_cache);
             buf.y.clear();
-            buf.y.extend(
-                buf.rewards[i]
-                    .iter()
-                    .zip(q_next)
-                    .map(|(r, q)| r + self.hyper.gamma * q),
-            );
+            buf.y.extend_from_slice(q_next);
+            if let Some(twin) = self.critics2.get_mut(i) {
+                let q2 = twin.target.forward(&buf.x_next, b, &mut buf.critic_cache);
+                buf.y.iter_mut().zip(q2).for_each(|(q, q2)| *q = q.min(*q2));
+            }
+            for (y, r) in buf.y.iter_mut().zip(&buf.rewards[i]) {
+                *y = r + self.hyper.gamma * *y;
+            }
+            if let Some(twin) = self.critics2.get_mut(i) {
+                let q = twin.net.forward(&buf.x, b, &mut buf.critic_cache);
+                buf.d_q.clear();
+                let mut loss = 0.0f32;
+                for r in 0..b {
+                    let delta = q[r] - buf.y[r];
+                    loss += buf.weights[r] * delta * delta / b as f32;
+                    buf.d_q.push(2.0 * buf.weights[r] * delta / b as f32);
+                }
+                if !loss.is_finite() {
+                    return Err(UpdateError::NonFinite {
+                        what: "twin critic loss",
+                        agent: i,
+                        update,
+                    });
+                }
+                buf.grad.clear();
+                buf.grad.resize(twin.net.n_params(), 0.0);
+                twin.net
+                    .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
+                twin.step(&mut buf.grad, self.hyper.critic_grad_clip);
+            }
             // 3. Weighted squared TD error; dL/dQ = 2 w δ / B.
             let q = critic.net.forward(&buf.x, b, &mut buf.critic_cache);
             buf.d_q.clear();
@@ -527,7 +570,8 @@ impl Maddpg {
                 grad.iter_mut().for_each(|g| *g *= mean);
                 actor.step(grad, self.hyper.actor_grad_clip);
             }
-            for t in self.actors.iter_mut().chain(&mut self.critics) {
+            let nets = self.actors.iter_mut().chain(&mut self.critics);
+            for t in nets.chain(&mut self.critics2) {
                 polyak(t.target.params_mut(), t.net.params(), self.hyper.tau);
             }
         }
@@ -959,6 +1003,38 @@ mod tests {
         assert_eq!(
             noisy,
             critic_0_after_update(&["maddpg.target_noise=0.2"], &batch)
+        );
+    }
+
+    /// With twin critics, y_i takes the lower of the two target critics. With Q_i²'s target
+    /// head raised far above Q_i¹'s, critic 1 steps exactly as without a twin (the twin is
+    /// drawn after every other network, so critic 1 starts the same); lowered, it steps on Q'².
+    #[test]
+    fn twin_critics_learn_the_lower_target() {
+        let l = RowLayout::from_config(&td3_config(&[]));
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let after = |twin_shift: Option<f32>| {
+            let c = td3_config(&[&format!("maddpg.twin_critics={}", twin_shift.is_some())]);
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+            let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+            if let Some(shift) = twin_shift {
+                assert_eq!(m.critics2.len(), m.critics.len());
+                let bias = m.critics2[0].target.params().len() - 1;
+                m.critics2[0].target.params_mut()[bias] += shift;
+            }
+            m.update(&batch, &mut Vec::new()).unwrap();
+            m.critics[0].net.params().to_vec()
+        };
+        let single = after(None);
+        assert_eq!(
+            max_diff(&single, &after(Some(100.0))),
+            0.0,
+            "Q'² far above Q'¹: y is Q'¹'s"
+        );
+        assert!(
+            max_diff(&single, &after(Some(-100.0))) > 1e-4,
+            "Q'² far below: y is Q'²'s"
         );
     }
 }

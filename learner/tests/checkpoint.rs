@@ -78,6 +78,10 @@ fn assert_bit_identical(a: &Learner, b: &Learner) {
     for (x, y) in ma.critics.iter().zip(&mb.critics) {
         nets("critic", x, y);
     }
+    assert_eq!(ma.critics2.len(), mb.critics2.len());
+    for (x, y) in ma.critics2.iter().zip(&mb.critics2) {
+        nets("twin critic", x, y);
+    }
 }
 
 #[test]
@@ -209,4 +213,48 @@ fn a_checkpoint_of_the_other_sharing_setting_is_refused_in_one_line() {
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }
+}
+
+#[test]
+fn twin_critics_round_trip_under_their_own_names() {
+    let c = ConfigBuilder::new()
+        .text("t", &tiny().to_toml())
+        .set("maddpg.twin_critics=true")
+        .set("maddpg.policy_delay=2")
+        .set("maddpg.target_noise=0.2")
+        .build()
+        .unwrap();
+    let dir = tmp_dir("twin");
+    let l = train(&c, &dir, 12);
+    assert!(l.counters.updates > 0, "no update ran");
+    assert_eq!(l.maddpg.critics2.len(), l.maddpg.critics.len());
+    let mut fresh = Learner::new(c.clone(), 99, dir.clone()).unwrap();
+    checkpoint::load(&dir, &mut fresh).unwrap();
+    assert_bit_identical(&l, &fresh);
+    let blob = std::fs::read(dir.join(checkpoint::MODEL_FILE)).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&blob).unwrap();
+    for i in 0..l.layout.dims.n_uavs {
+        for name in [
+            "critic2.0.weight",
+            "critic2_target.0.weight",
+            "critic2_adam.exp_avg",
+        ] {
+            assert!(
+                st.names()
+                    .iter()
+                    .any(|n| **n == format!("agents.{i}.{name}")),
+                "no agents.{i}.{name}"
+            );
+        }
+    }
+    // A checkpoint without the twins is refused by a learner that has them (another config).
+    let plain = tmp_dir("twin-plain");
+    train(&tiny(), &plain, 2);
+    let e = checkpoint::load(&plain, &mut fresh).unwrap_err();
+    assert!(
+        matches!(e, checkpoint::CheckpointError::Fingerprint { .. }),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&plain).unwrap();
 }

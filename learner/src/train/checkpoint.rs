@@ -200,6 +200,9 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
     for (i, c) in m.critics.iter().enumerate() {
         trained_tensors(&format!("agents.{i}"), "critic", c, &mut tensors);
     }
+    for (i, c) in m.critics2.iter().enumerate() {
+        trained_tensors(&format!("agents.{i}"), "critic2", c, &mut tensors);
+    }
     let views: Vec<(String, TensorView<'_>)> = tensors
         .iter()
         .map(|(n, s, b)| {
@@ -476,6 +479,11 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
     for (i, c) in m.critics.iter_mut().enumerate() {
         let (steps, lr) = (state.adam_steps[i][1], state.critic_lr);
         load_trained(&st, &format!("agents.{i}"), "critic", c, steps, lr, &p)?;
+    }
+    // Q_i² steps with Q_i on every update: the same count.
+    for (i, c) in m.critics2.iter_mut().enumerate() {
+        let (steps, lr) = (state.adam_steps[i][1], state.critic_lr);
+        load_trained(&st, &format!("agents.{i}"), "critic2", c, steps, lr, &p)?;
     }
     learner.counters = state.counters;
     learner.maddpg.updates = state.counters.updates;

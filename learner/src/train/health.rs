@@ -43,7 +43,7 @@ pub struct Refusal {
 #[derive(Debug)]
 pub struct Health {
     max: u64,
-    /// The actors, then the critics, as they were before the update in progress (buffers
+    /// The actors, then the critics (then the twin critics), as they were before the update in progress (buffers
     /// reused).
     snapshot: Vec<TrainedNet>,
     snapshot_updates: u64,
@@ -86,6 +86,10 @@ impl Health {
                     } else if let Some(i) = (0..maddpg.n_agents()).position(|i| {
                         !all_finite(maddpg.actor_of(i).net.params())
                             || !all_finite(maddpg.critics[i].net.params())
+                            || maddpg
+                                .critics2
+                                .get(i)
+                                .is_some_and(|q| !all_finite(q.net.params()))
                     }) {
                         Some(format!("non-finite parameters of agent {i} after the step"))
                     } else {
@@ -122,7 +126,9 @@ impl Health {
     fn save(&mut self, maddpg: &Maddpg) {
         self.snapshot_updates = maddpg.updates;
         let nets = maddpg.actors.iter().chain(&maddpg.critics);
-        if self.snapshot.len() != maddpg.actors.len() + maddpg.critics.len() {
+        let nets = nets.chain(&maddpg.critics2);
+        let count = maddpg.actors.len() + maddpg.critics.len() + maddpg.critics2.len();
+        if self.snapshot.len() != count {
             self.snapshot = nets.cloned().collect();
             return;
         }
@@ -133,7 +139,7 @@ impl Health {
 
     fn restore(&self, maddpg: &mut Maddpg) {
         let nets = maddpg.actors.iter_mut().chain(&mut maddpg.critics);
-        for (a, s) in nets.zip(&self.snapshot) {
+        for (a, s) in nets.chain(&mut maddpg.critics2).zip(&self.snapshot) {
             copy_trained(a, s);
         }
         maddpg.updates = self.snapshot_updates;

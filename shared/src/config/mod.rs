@@ -345,6 +345,10 @@ pub struct Maddpg {
     /// d-th update, the critics on each; 1: MADDPG.
     #[serde(default = "default_policy_delay")]
     pub policy_delay: u32,
+    /// TD3's clipped double Q: a second critic Q_i² per agent, trained on the same target
+    /// y_i = r_i + γ·min(Q'_i¹, Q'_i²); the actor ascends Q_i¹. false: MADDPG's one critic.
+    #[serde(default)]
+    pub twin_critics: bool,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,
