@@ -3,16 +3,16 @@
 //! positions, the unserved cells' user centroids and counts, its nearest users), against
 //! KNN-Fixed, which clusters every sleeping-cell user. docs/experiments.md has the numbers.
 //!
-//! `cargo run --release -p uavnes-envsim --example local_heuristic [EPISODES [SEED]]` (default
-//! 15 and evaluation seed 1: the main job's evaluation episodes; `train --seed S` evaluates at
-//! seed S).
+//! `cargo run --release -p uavnes-envsim --example local_heuristic [EPISODES [SEED [KEY=VALUE…]]]`
+//! (default 15 and evaluation seed 1: the main job's evaluation episodes; `train --seed S`
+//! evaluates at seed S; KEY=VALUE as `--set` gives another scenario).
 
 use uavnes_envsim::action::Action;
 use uavnes_envsim::baselines::{KnnFixed, Policy};
 use uavnes_envsim::claim::{Assignment, ClaimRule, USERS_AT_FULL_POWER};
 use uavnes_envsim::env::Env;
 use uavnes_envsim::evaluation::evaluate;
-use uavnes_shared::Config;
+use uavnes_shared::config::ConfigBuilder;
 
 /// Each UAV flies at up to v_max to the target of its claim ([`ClaimRule`]) and hovers there.
 struct Claim {
@@ -51,7 +51,14 @@ impl Policy for Claim {
 }
 
 fn main() {
-    let c = Config::default_scenario();
+    let mut builder = ConfigBuilder::new();
+    for kv in std::env::args().skip(3) {
+        builder = builder.set(&kv);
+    }
+    let c = builder.build().unwrap_or_else(|e| {
+        eprintln!("local_heuristic: {e}");
+        std::process::exit(2)
+    });
     let episodes: u32 = std::env::args()
         .nth(1)
         .map(|s| s.parse().expect("EPISODES: a positive integer"))
