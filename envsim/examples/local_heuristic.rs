@@ -9,7 +9,7 @@
 
 use uavnes_envsim::action::Action;
 use uavnes_envsim::baselines::{KnnFixed, Policy};
-use uavnes_envsim::claim::{Assignment, ClaimRule, USERS_AT_FULL_POWER};
+use uavnes_envsim::claim::{Assignment, ClaimRule, MIN_POWER_FRACTION, USERS_AT_FULL_POWER};
 use uavnes_envsim::env::Env;
 use uavnes_envsim::evaluation::evaluate;
 use uavnes_shared::config::ConfigBuilder;
@@ -17,7 +17,7 @@ use uavnes_shared::config::ConfigBuilder;
 /// Each UAV flies at up to v_max to the target of its claim ([`ClaimRule`]) and hovers there.
 struct Claim {
     rule: ClaimRule,
-    /// P_i = clamp(users of the claimed cell / this, 0.1, 1)·P_max; None: 0.75·P_max.
+    /// P_i = clamp(users of the claimed cell / this, MIN_POWER_FRACTION, 1)·P_max; None: 0.75·P_max.
     users_at_full_power: Option<f64>,
 }
 
@@ -41,7 +41,7 @@ impl Policy for Claim {
             let users = claim.map_or(0.0, |c| f64::from(c.users));
             let power = self
                 .users_at_full_power
-                .map_or(0.75, |full| (users / full).clamp(0.1, 1.0));
+                .map_or(0.75, |full| (users / full).clamp(MIN_POWER_FRACTION, 1.0));
             *a = Action {
                 v_mps,
                 power_w: power * l.p_max_w,

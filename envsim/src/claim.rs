@@ -1,8 +1,10 @@
-//! Which unserved cell a UAV claims, decided from what o_i (with `observation.clusters`)
-//! shows: its own position, the partners' positions, and the unserved cells' user centroids
-//! and counts. Every UAV computes the same assignment of cells to UAVs from those values, so
-//! the fleet spreads over different cells without talking. `observation.claim` appends the claimed target to o_i
-//! (docs/scenario.md), and `examples/local_heuristic.rs` flies to it as a fixed policy.
+//! Which unserved cell a UAV claims, from what a UAV can be told without seeing any user:
+//! its own and its partners' positions (in o_i), and the unserved cells' user centroids and
+//! counts (what `observation.clusters` restates from the cell states and the layout). Every
+//! UAV computes the same assignment of cells to UAVs from those values, so the fleet spreads
+//! over different cells without talking. `observation.claim` appends the claimed target to
+//! o_i (docs/scenario.md); [`ClaimTeacher`] flies to it, as the teacher of
+//! `maddpg.teacher_weight` and in `examples/local_heuristic.rs`.
 
 use crate::layout::{Layout, Xy};
 use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
@@ -152,8 +154,9 @@ fn dist(a: Xy, b: Xy) -> f64 {
 
 /// The claim rule as a policy of o_i alone (the teacher of `maddpg.teacher_weight`): it reads
 /// the claimed target that `observation.claim` appends, flies there at up to v_max, hovers, and
-/// transmits at P = clamp(users / [`USERS_AT_FULL_POWER`], 0.1, 1)·P_max, in the actor's tanh
-/// action space ([`crate::Limits::from_tanh`]). With no claim it hovers at 0.1 P_max.
+/// transmits at P = clamp(users / [`USERS_AT_FULL_POWER`], [`MIN_POWER_FRACTION`], 1)·P_max,
+/// in the actor's tanh action space ([`crate::Limits::from_tanh`]). With no claim it hovers at
+/// the least power.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClaimTeacher {
     /// Where the claim starts in o_i (its last [`PER_CLAIM`] values).
@@ -166,6 +169,8 @@ pub struct ClaimTeacher {
 /// Users of the claimed cell at which the teacher transmits at P_max (the best of
 /// `examples/local_heuristic.rs`).
 pub const USERS_AT_FULL_POWER: f64 = 4.0;
+/// The teacher's least power, as a fraction of P_max (also with no claim).
+pub const MIN_POWER_FRACTION: f64 = 0.1;
 
 impl ClaimTeacher {
     /// None unless o_i carries the claim (`observation.claim`).
@@ -186,12 +191,12 @@ impl ClaimTeacher {
         let c = &o_i[self.at..self.at + PER_CLAIM];
         let users = f64::from(c[2]) * CLUSTER_USERS_SCALE;
         if users <= 0.0 {
-            return [0.0, 0.0, (2.0 * 0.1 - 1.0) as f32];
+            return [0.0, 0.0, (2.0 * MIN_POWER_FRACTION - 1.0) as f32];
         }
         let d = self.code.decode((f64::from(c[0]), f64::from(c[1])));
         // The fraction of this step's reach that lands on the target, at most all of it.
         let s = 1.0 / d[0].hypot(d[1]).max(self.step_reach_m);
-        let power = (users / USERS_AT_FULL_POWER).clamp(0.1, 1.0);
+        let power = (users / USERS_AT_FULL_POWER).clamp(MIN_POWER_FRACTION, 1.0);
         [
             (d[0] * s) as f32,
             (d[1] * s) as f32,
