@@ -68,6 +68,9 @@ pub struct ExplicitState {
     pub uav_power_w: Vec<f64>,
 }
 
+/// Cloning copies the episode with its random streams: a copy steps as the original would
+/// (what-if rollouts under common random numbers, `learner/examples/critic_probe.rs`).
+#[derive(Clone)]
 pub struct Env {
     pub layout: Layout,
     pub channel: ChannelModel,

@@ -96,13 +96,13 @@ fn the_claim_matches_a_recomputation_and_is_appended_to_o_i() {
         loop {
             let view = env.view();
             let expected = expected_cells(&env);
-            for i in 0..n {
+            for (i, want_cell) in expected.iter().enumerate() {
                 env.observation(i, &mut o);
                 paper.observation(i, &mut po);
                 assert_eq!(&o[..po.len()], &po[..], "prefix = o_i without the claim");
                 let tail = &o[po.len()..];
                 let got = ClaimRule::OBSERVED.claim(&view, i);
-                match (expected[i], got) {
+                match (*want_cell, got) {
                     (None, None) => {
                         none += 1;
                         assert_eq!(tail, [0.0; PER_CLAIM], "no claim is zero");

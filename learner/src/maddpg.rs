@@ -389,7 +389,7 @@ impl Maddpg {
                 }
             }
         }
-        let actor_turn = self.updates % self.hyper.policy_delay == 0;
+        let actor_turn = self.updates.is_multiple_of(self.hyper.policy_delay);
         if self.hyper.partner_actions == PartnerActions::Current {
             buf.x_current.clear();
             buf.x_current.extend_from_slice(&buf.x);
