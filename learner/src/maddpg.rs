@@ -425,55 +425,39 @@ impl Maddpg {
             for (y, r) in buf.y.iter_mut().zip(&buf.rewards[i]) {
                 *y = r + self.hyper.gamma * *y;
             }
+            // 3. The twin first, so that td_abs ends with Q_i's |δ|.
+            let clip = self.hyper.critic_grad_clip;
             if let Some(twin) = self.critics2.get_mut(i) {
-                let q = twin.net.forward(&buf.x, b, &mut buf.critic_cache);
-                buf.d_q.clear();
-                let mut loss = 0.0f32;
-                for r in 0..b {
-                    let delta = q[r] - buf.y[r];
-                    loss += buf.weights[r] * delta * delta / b as f32;
-                    buf.d_q.push(2.0 * buf.weights[r] * delta / b as f32);
-                }
-                if !loss.is_finite() {
+                let fit = fit_critic(
+                    twin,
+                    (&buf.x, &buf.y, &buf.weights),
+                    clip,
+                    &mut buf.critic_cache,
+                    (&mut buf.d_q, &mut buf.grad, &mut buf.td_abs[i]),
+                );
+                if fit.is_none() {
                     return Err(UpdateError::NonFinite {
                         what: "twin critic loss",
                         agent: i,
                         update,
                     });
                 }
-                buf.grad.clear();
-                buf.grad.resize(twin.net.n_params(), 0.0);
-                twin.net
-                    .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
-                twin.step(&mut buf.grad, self.hyper.critic_grad_clip);
             }
-            // 3. Weighted squared TD error; dL/dQ = 2 w δ / B.
-            let q = critic.net.forward(&buf.x, b, &mut buf.critic_cache);
-            buf.d_q.clear();
-            let mut loss = 0.0f32;
-            let mut q_sum = 0.0f32;
-            for r in 0..b {
-                let delta = q[r] - buf.y[r];
-                buf.td_abs[i][r] = delta.abs();
-                loss += buf.weights[r] * delta * delta / b as f32;
-                q_sum += q[r];
-                buf.d_q.push(2.0 * buf.weights[r] * delta / b as f32);
-            }
-            if !loss.is_finite() {
+            let Some((loss, q_mean)) = fit_critic(
+                critic,
+                (&buf.x, &buf.y, &buf.weights),
+                clip,
+                &mut buf.critic_cache,
+                (&mut buf.d_q, &mut buf.grad, &mut buf.td_abs[i]),
+            ) else {
                 return Err(UpdateError::NonFinite {
                     what: "critic loss",
                     agent: i,
                     update,
                 });
-            }
-            buf.grad.clear();
-            buf.grad.resize(critic.net.n_params(), 0.0);
-            critic
-                .net
-                .backward(&mut buf.critic_cache, &buf.d_q, &mut buf.grad, None);
-            critic.step(&mut buf.grad, self.hyper.critic_grad_clip);
+            };
             stats.critic_loss.push(loss);
-            stats.q_mean.push(q_sum / b as f32);
+            stats.q_mean.push(q_mean);
             if !actor_turn {
                 continue;
             }
@@ -587,6 +571,38 @@ impl Maddpg {
         self.updates += 1;
         Ok(stats)
     }
+}
+
+/// Step 3 for one critic on inputs x, targets y and PER weights w: the loss
+/// L = (1/B) Σ_b w_b (Q(x_b) − y_b)², its backward pass (dL/dQ = 2 w δ / B) and one clipped
+/// Adam step, with |δ| written into `td_abs`. Returns (L, mean Q), or None without stepping
+/// when L is not finite.
+fn fit_critic(
+    critic: &mut TrainedNet,
+    (x, y, w): (&[f32], &[f32], &[f32]),
+    clip: f32,
+    cache: &mut Cache,
+    (d_q, grad, td_abs): (&mut Vec<f32>, &mut Vec<f32>, &mut [f32]),
+) -> Option<(f32, f32)> {
+    let b = y.len();
+    let q = critic.net.forward(x, b, cache);
+    d_q.clear();
+    let (mut loss, mut q_sum) = (0.0f32, 0.0f32);
+    for r in 0..b {
+        let delta = q[r] - y[r];
+        td_abs[r] = delta.abs();
+        loss += w[r] * delta * delta / b as f32;
+        q_sum += q[r];
+        d_q.push(2.0 * w[r] * delta / b as f32);
+    }
+    if !loss.is_finite() {
+        return None;
+    }
+    grad.clear();
+    grad.resize(critic.net.n_params(), 0.0);
+    critic.net.backward(cache, d_q, grad, None);
+    critic.step(grad, clip);
+    Some((loss, q_sum / b as f32))
 }
 
 #[cfg(test)]
