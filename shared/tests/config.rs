@@ -144,3 +144,50 @@ fn missing_file_is_a_read_error() {
         .unwrap_err();
     assert!(matches!(e, ConfigError::Read { .. }), "{e}");
 }
+
+/// Options added after a release stay out of the canonical TOML while they hold their
+/// defaults, so the runs and peers of that release keep their fingerprint; set, they count.
+#[test]
+fn options_at_their_defaults_keep_the_fingerprint() {
+    let c = Config::default_scenario();
+    let text = c.to_toml();
+    for key in [
+        "claim",
+        "teacher_weight",
+        "teacher_until_update",
+        "target_noise",
+        "target_noise_clip",
+        "policy_delay",
+        "twin_critics",
+    ] {
+        assert!(
+            !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
+            "{key} is in the canonical TOML at its default"
+        );
+    }
+    // The default config's fingerprint at 321e290, the release before these options: a run
+    // or checkpoint of that release still loads. A changed default is a new config and
+    // changes this number, on purpose: update it then.
+    assert_eq!(format!("{:016x}", c.fingerprint()), "e18637275cf38555");
+    for sets in [
+        &["observation.claim=true"][..],
+        &["observation.claim=true", "maddpg.teacher_weight=5"],
+        &["maddpg.teacher_until_update=100"],
+        &["maddpg.target_noise=0.2"],
+        &["maddpg.target_noise_clip=0.3"],
+        &["maddpg.policy_delay=2"],
+        &["maddpg.twin_critics=true"],
+    ] {
+        let mut b = ConfigBuilder::new();
+        for s in sets {
+            b = b.set(s);
+        }
+        let other = b.build().unwrap();
+        assert_ne!(other.fingerprint(), c.fingerprint(), "{sets:?}");
+        let back = ConfigBuilder::new()
+            .text("canonical", &other.to_toml())
+            .build()
+            .unwrap();
+        assert_eq!(back, other, "{sets:?} survives the canonical TOML");
+    }
+}

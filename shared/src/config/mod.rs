@@ -220,7 +220,7 @@ pub struct Observation {
     pub offset_scale_m: f64,
     /// Append to o_i the target of the unserved cell no partner is nearer to (envsim's
     /// `claim` module); false: the paper's o_i.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub claim: bool,
 }
 
@@ -329,25 +329,31 @@ pub struct Maddpg {
     /// (envsim's `claim::ClaimTeacher`, a rule of o_i alone; needs `observation.claim`), on the
     /// rows where the critic rates T's action above μ_i's (the Q-filter of Nair et al. 2018).
     /// 0: the paper's loss.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub teacher_weight: f64,
     /// λ_T falls linearly to 0 at this update; 0: λ_T stays.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub teacher_until_update: u64,
     /// σ̃ of TD3's target policy smoothing (Fujimoto et al. 2018): the target actions a'_j get
     /// clip(N(0, σ̃²), −c, c) before the critics' targets read them; 0: MADDPG's plain a'_j.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub target_noise: f64,
     /// c of that clip.
-    #[serde(default = "default_target_noise_clip")]
+    #[serde(
+        default = "default_target_noise_clip",
+        skip_serializing_if = "is_default_target_noise_clip"
+    )]
     pub target_noise_clip: f64,
     /// d of TD3's delayed policy updates: the actors and every target network step on every
     /// d-th update, the critics on each; 1: MADDPG.
-    #[serde(default = "default_policy_delay")]
+    #[serde(
+        default = "default_policy_delay",
+        skip_serializing_if = "is_default_policy_delay"
+    )]
     pub policy_delay: u32,
     /// TD3's clipped double Q: a second critic Q_i² per agent, trained on the same target
     /// y_i = r_i + γ·min(Q'_i¹, Q'_i²); the actor ascends Q_i¹. false: MADDPG's one critic.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub twin_critics: bool,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
@@ -499,10 +505,26 @@ fn join_errors(errors: &[FieldError]) -> String {
         .join("; ")
 }
 
+// Options added after a release stay out of the canonical TOML while they hold their
+// default, so the fingerprint of every earlier config, and with it every earlier checkpoint and
+// peer, stays valid (`shared/tests/config.rs`, `options_at_their_defaults_keep_the_fingerprint`).
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
+}
+
 fn default_target_noise_clip() -> f64 {
     0.5
 }
 
+fn is_default_target_noise_clip(v: &f64) -> bool {
+    *v == default_target_noise_clip()
+}
+
 fn default_policy_delay() -> u32 {
     1
+}
+
+fn is_default_policy_delay(v: &u32) -> bool {
+    *v == default_policy_delay()
 }
