@@ -376,13 +376,12 @@ impl Maddpg {
                 b,
                 &mut buf.actor_cache,
             );
-            for r in 0..b {
-                let at = r * xw + a_at + j * ACTION_DIM;
-                let dst = &mut buf.x_next[at..at + ACTION_DIM];
-                dst.copy_from_slice(&a_next[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
-                if let Some(rng) = smoothing.as_mut() {
-                    let (sigma, c) = (self.hyper.target_noise, self.hyper.target_noise_clip);
-                    for a in dst.iter_mut() {
+            let at = a_at + j * ACTION_DIM;
+            put_actions(&mut buf.x_next, xw, at, a_next);
+            if let Some(rng) = smoothing.as_mut() {
+                let (sigma, c) = (self.hyper.target_noise, self.hyper.target_noise_clip);
+                for row in buf.x_next.chunks_exact_mut(xw) {
+                    for a in &mut row[at..at + ACTION_DIM] {
                         let e: f32 = StandardNormal.sample(rng);
                         *a = (*a + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0);
                     }
@@ -399,11 +398,7 @@ impl Maddpg {
                     b,
                     &mut buf.actor_cache,
                 );
-                for r in 0..b {
-                    let at = r * xw + a_at + j * ACTION_DIM;
-                    buf.x_current[at..at + ACTION_DIM]
-                        .copy_from_slice(&a[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
-                }
+                put_actions(&mut buf.x_current, xw, a_at + j * ACTION_DIM, a);
             }
         }
         buf.actor_grads.resize_with(self.actors.len(), Vec::new);
@@ -483,11 +478,7 @@ impl Maddpg {
                 for o in buf.obs[i].chunks_exact(d.obs) {
                     buf.a_teacher.extend_from_slice(&t.action(o));
                 }
-                for r in 0..b {
-                    let at = r * xw + a_cols.start;
-                    buf.x_pi[at..at + ACTION_DIM]
-                        .copy_from_slice(&buf.a_teacher[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
-                }
+                put_actions(&mut buf.x_pi, xw, a_cols.start, &buf.a_teacher);
                 buf.q_teacher.clear();
                 buf.q_teacher.extend_from_slice(critic.net.forward(
                     &buf.x_pi,
@@ -495,11 +486,7 @@ impl Maddpg {
                     &mut buf.critic_cache,
                 ));
             }
-            for r in 0..b {
-                let at = r * xw + a_cols.start;
-                buf.x_pi[at..at + ACTION_DIM]
-                    .copy_from_slice(&buf.a_new[r * ACTION_DIM..(r + 1) * ACTION_DIM]);
-            }
+            put_actions(&mut buf.x_pi, xw, a_cols.start, &buf.a_new);
             let q_pi = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
             if teacher.is_some() {
@@ -570,6 +557,17 @@ impl Maddpg {
         }
         self.updates += 1;
         Ok(stats)
+    }
+}
+
+/// Writes B actions (B × 3, row-major) into columns `at..at + 3` of the B rows of `x`, each
+/// `width` long: a_j's place in a critic input.
+fn put_actions(x: &mut [f32], width: usize, at: usize, actions: &[f32]) {
+    for (row, a) in x
+        .chunks_exact_mut(width)
+        .zip(actions.chunks_exact(ACTION_DIM))
+    {
+        row[at..at + ACTION_DIM].copy_from_slice(a);
     }
 }
 
