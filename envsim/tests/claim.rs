@@ -3,6 +3,8 @@
 //! rule: no two UAVs claim the same cell, and none idles while an unserved cell is left.
 
 use rand::{Rng, SeedableRng};
+mod common;
+
 use uavnes_envsim::claim::{ClaimRule, ClaimTeacher, USERS_AT_FULL_POWER};
 use uavnes_envsim::layout::Xy;
 use uavnes_envsim::{Action, Env};
@@ -22,37 +24,14 @@ fn dist(a: Xy, b: Xy) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
-/// Per unserved cell: its index, its users' mean position and their number, from the
-/// users' positions and home cells.
-fn unserved_cells(env: &Env) -> Vec<(usize, Xy, u32)> {
-    let k = env.cell_states().len();
-    let mut sum = vec![[0.0f64; 2]; k];
-    let mut n = vec![0u32; k];
-    for (j, p) in env.users_xy_m().iter().enumerate() {
-        if env.needs_service()[j] {
-            let c = env.home_cells()[j];
-            sum[c][0] += p[0];
-            sum[c][1] += p[1];
-            n[c] += 1;
-        }
-    }
-    (0..k)
-        .filter(|&c| n[c] > 0)
-        .map(|c| {
-            (
-                c,
-                [sum[c][0] / f64::from(n[c]), sum[c][1] / f64::from(n[c])],
-                n[c],
-            )
-        })
-        .collect()
-}
-
 /// Every UAV's claimed cell by the rule's definition, written out with allocation and sorting:
 /// all (UAV, cell) pairs sorted by score users / (1 + d / 1 km), highest first (ties to the
 /// lower UAV, then cell, index), matched greedily.
 fn expected_cells(env: &Env) -> Vec<Option<(usize, Xy, u32)>> {
-    let cells = unserved_cells(env);
+    let cells: Vec<(usize, Xy, u32)> = common::unserved_cells(env, None)
+        .into_iter()
+        .map(|c| (c.cell, c.centroid_xy_m, c.users))
+        .collect();
     let uavs = env.uav_xy_m();
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, q) in uavs.iter().enumerate() {
@@ -165,7 +144,7 @@ fn every_uav_claims_a_cell_of_its_own_while_cells_last() {
                 env.t()
             );
             // The matching leaves no UAV idle while an unserved cell is left.
-            let unserved = unserved_cells(&env).len();
+            let unserved = common::unserved_cells(&env, None).len();
             assert_eq!(cells.len(), n.min(unserved), "seed {seed} t {}", env.t());
             steps_with_two_claims += usize::from(cells.len() >= 2);
             if env.step(&random_actions(&mut rng, n)).done {

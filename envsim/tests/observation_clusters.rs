@@ -1,6 +1,8 @@
 //! The unserved-cell part of o_i (`observation.clusters`), checked against a direct
 //! recomputation from the environment's users, cells and last coverage.
 
+mod common;
+
 use uavnes_envsim::{Action, Env, baselines};
 use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
@@ -16,33 +18,19 @@ fn config(clusters: u32) -> Config {
 /// (distance, Δx/w, Δy/w, users/10, uncovered/10) of every cell with users needing service,
 /// nearest first, from the users' positions, home cells and the coverage of the last step.
 fn expected(env: &Env, i: usize, covered_last: &[bool]) -> Vec<[f64; 5]> {
-    let k = env.cell_states().len();
-    let mut sum = vec![[0.0f64; 2]; k];
-    let mut n = vec![0u32; k];
-    let mut unc = vec![0u32; k];
-    for (j, p) in env.users_xy_m().iter().enumerate() {
-        if env.needs_service()[j] {
-            let c = env.home_cells()[j];
-            sum[c][0] += p[0];
-            sum[c][1] += p[1];
-            n[c] += 1;
-            unc[c] += u32::from(!covered_last[j]);
-        }
-    }
     let q = env.uav_xy_m()[i];
     let w = env.view().half_width_m;
-    let mut out: Vec<[f64; 5]> = (0..k)
-        .filter(|&c| n[c] > 0)
+    let mut out: Vec<[f64; 5]> = common::unserved_cells(env, Some(covered_last))
+        .into_iter()
         .map(|c| {
-            let x = sum[c][0] / f64::from(n[c]);
-            let y = sum[c][1] / f64::from(n[c]);
+            let [x, y] = c.centroid_xy_m;
             let d = (x - q[0]).hypot(y - q[1]);
             [
                 d,
                 (x - q[0]) / w,
                 (y - q[1]) / w,
-                f64::from(n[c]) / 10.0,
-                f64::from(unc[c]) / 10.0,
+                f64::from(c.users) / 10.0,
+                f64::from(c.uncovered) / 10.0,
             ]
         })
         .collect();
