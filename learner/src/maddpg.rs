@@ -677,6 +677,18 @@ mod tests {
             });
             m.update(&batch, &mut pr).unwrap();
         }
+        mean_over_rows(&m, &batch, |_, a| {
+            a.iter().map(|x| x.abs()).sum::<f32>() / 3.0
+        })
+    }
+
+    /// The mean over `batch`'s rows of f(row, μ_0(o_0 of the row)).
+    fn mean_over_rows(
+        m: &Maddpg,
+        batch: &SampleBatch,
+        f: impl Fn(&[f32], &[f32; 3]) -> f32,
+    ) -> f32 {
+        let l = &m.layout;
         let mut sc = uavnes_shared::nn::Scratch::new(m.actor_of(0).net.shape());
         let mut out = [0f32; 3];
         let mut sum = 0.0;
@@ -684,9 +696,9 @@ mod tests {
             m.actor_of(0)
                 .net
                 .forward_one(&r[l.agent_obs(0)], &mut sc, &mut out);
-            sum += out.iter().map(|x| x.abs()).sum::<f32>() / 3.0;
+            sum += f(r, &out);
         }
-        sum / b as f32
+        sum / batch.len() as f32
     }
 
     /// Every agent's action on one o (as the actor process computes it from the published
@@ -911,16 +923,7 @@ mod tests {
             m.update(&batch, &mut pr).unwrap();
         }
         let test = random_batch(&l, &mut rng, 256, |_| 0.0);
-        let mut sc = uavnes_shared::nn::Scratch::new(m.actor_of(0).net.shape());
-        let mut out = [0f32; 3];
-        let mut sum = 0.0;
-        for r in test.rows.chunks(l.len) {
-            m.actor_of(0)
-                .net
-                .forward_one(&r[l.agent_obs(0)], &mut sc, &mut out);
-            sum += gap(r, &out).sqrt();
-        }
-        sum / 256.0
+        mean_over_rows(&m, &test, |r, a| gap(r, a).sqrt())
     }
 
     #[test]
