@@ -38,8 +38,8 @@ pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
 
 impl View<'_> {
     /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
-    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not covered at the last step / 10) |
-    /// claimed target (Δx, Δy, users / 10)];
+    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not
+    /// covered at the last step / 10) | claimed target (Δx, Δy, users / 10)];
     /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last part (our extension,
     /// `observation.clusters` and `observation.claim`, docs/scenario.md) are empty in the paper's
     /// o_i: they restate what the cell states, the known layout and the partners' positions
