@@ -74,19 +74,27 @@ fn check_len(shape: &MlpShape, map: ActorMap, params: &[f32]) -> Result<(), NnEr
 }
 
 /// The trained policy as an evaluation `Policy`: each UAV acts on its own observation only
-/// (decentralised execution), deterministically (no noise).
+/// (decentralised execution), deterministically (no noise), and holds each decision for the
+/// `action_repeat` steps it was trained with.
 pub struct Decentralised {
     nets: ActorNets,
     obs: Vec<f32>,
     raw: [f32; 3],
+    action_repeat: u32,
+    held: Vec<uavnes_envsim::Action>,
+    /// Steps since the episode began.
+    t: u32,
 }
 
 impl Decentralised {
-    pub fn new(nets: ActorNets, obs_dim: usize) -> Decentralised {
+    pub fn new(nets: ActorNets, obs_dim: usize, action_repeat: u32) -> Decentralised {
         Decentralised {
+            held: vec![uavnes_envsim::Action::default(); nets.n_agents()],
             nets,
             obs: vec![0.0; obs_dim],
             raw: [0.0; 3],
+            action_repeat: action_repeat.max(1),
+            t: 0,
         }
     }
 }
@@ -96,13 +104,19 @@ impl uavnes_envsim::Policy for Decentralised {
         "maddpg"
     }
 
-    fn reset(&mut self, _env: &uavnes_envsim::Env, _seed: u64) {}
+    fn reset(&mut self, _env: &uavnes_envsim::Env, _seed: u64) {
+        self.t = 0;
+    }
 
     fn act(&mut self, env: &uavnes_envsim::Env, actions: &mut [uavnes_envsim::Action]) {
-        for (i, a) in actions.iter_mut().enumerate() {
-            env.observation(i, &mut self.obs);
-            self.nets.act(i, &self.obs, &mut self.raw);
-            *a = env.limits.from_tanh(self.raw);
+        if self.t.is_multiple_of(self.action_repeat) {
+            for (i, a) in self.held.iter_mut().enumerate() {
+                env.observation(i, &mut self.obs);
+                self.nets.act(i, &self.obs, &mut self.raw);
+                *a = env.limits.from_tanh(self.raw);
+            }
         }
+        self.t += 1;
+        actions.copy_from_slice(&self.held);
     }
 }

@@ -29,6 +29,9 @@ pub struct Rollout {
     actor_id: u32,
     episodes_started: u64,
     explore: bool,
+    /// k env steps per decision and γ, for the row's reward Σ_{j<k} γ^j r_{t+j}.
+    action_repeat: u32,
+    gamma: f64,
     /// Current s and o_1..o_N of each env, contiguous as in a row.
     state: Vec<Vec<f32>>,
     obs: Vec<Vec<f32>>,
@@ -57,6 +60,8 @@ impl Rollout {
             actor_id,
             episodes_started: 0,
             explore: true,
+            action_repeat: c.maddpg.action_repeat,
+            gamma: c.maddpg.gamma,
             state: vec![vec![0.0; layout.state.len()]; n_envs],
             obs: vec![vec![0.0; d.n_uavs * d.obs]; n_envs],
             acc: vec![EpisodeAccumulator::default(); n_envs],
@@ -84,6 +89,13 @@ impl Rollout {
         env.observations(&mut self.obs[e]);
     }
 
+    /// Decisions per batch of at most `max_rows` rows: as many as cover the env time of
+    /// `max_rows` single-step rows, so that a batch spans the same steps (and finishes the same
+    /// episodes, at most `MAX_EPISODES_PER_BATCH` on the wire) whatever `maddpg.action_repeat`.
+    pub fn decisions_per_batch(&self, max_rows: usize) -> usize {
+        (max_rows / (self.venv.len() * self.action_repeat as usize)).max(1)
+    }
+
     pub fn n_envs(&self) -> usize {
         self.venv.len()
     }
@@ -97,8 +109,9 @@ impl Rollout {
         self.noise[0].sigma()
     }
 
-    /// Steps every env once and writes its row into `rows` (n_envs × row len, any initial
-    /// content). Episodes that ended are pushed to `finished` and restarted.
+    /// Takes one decision in every env, holds it for `maddpg.action_repeat` env steps and writes
+    /// the env's row into `rows` (n_envs × row len, any initial content). Episodes that ended
+    /// are pushed to `finished` and restarted.
     pub fn step(
         &mut self,
         nets: &mut ActorNets,
@@ -135,19 +148,30 @@ impl Rollout {
             row[l.state.clone()].copy_from_slice(&self.state[e]);
             row[l.obs.clone()].copy_from_slice(&self.obs[e]);
         }
-        self.venv.step(&self.actions, &mut self.infos);
+        // validate.rs: k divides T, so an episode ends only on a decision's last step.
+        let mut discount = 1.0;
+        for j in 0..self.action_repeat {
+            self.venv.step(&self.actions, &mut self.infos);
+            for e in 0..self.venv.len() {
+                let row = &mut rows[e * l.len..(e + 1) * l.len];
+                let env = self.venv.env(e);
+                for (i, r) in env.rewards().iter().enumerate() {
+                    let held = if j == 0 { 0.0 } else { row[l.reward.start + i] };
+                    row[l.reward.start + i] = held + (discount * *r) as f32;
+                }
+                self.acc[e].add(&self.infos[e]);
+                debug_assert!(!self.infos[e].done || j + 1 == self.action_repeat);
+            }
+            discount *= self.gamma;
+        }
         for e in 0..self.venv.len() {
             let row = &mut rows[e * l.len..(e + 1) * l.len];
             let env = self.venv.env(e);
-            for (i, r) in env.rewards().iter().enumerate() {
-                row[l.reward.start + i] = *r as f32;
-            }
             if !l.next_state.is_empty() {
                 env.global_state(&mut row[l.next_state.clone()]);
             }
             env.observations(&mut row[l.next_obs.clone()]);
             row[l.done] = if self.infos[e].done { 1.0 } else { 0.0 };
-            self.acc[e].add(&self.infos[e]);
             if self.infos[e].done {
                 finished.push(self.acc[e].finish());
                 self.start_episode(e);

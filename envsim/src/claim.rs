@@ -162,7 +162,7 @@ pub struct ClaimTeacher {
     /// Where the claim starts in o_i (its last [`PER_CLAIM`] values).
     at: usize,
     code: OffsetCode,
-    /// v_max·Δt: the farthest one step goes (m).
+    /// v_max·Δt·k: the farthest one decision goes (m), k = `maddpg.action_repeat` steps.
     step_reach_m: f64,
 }
 
@@ -182,7 +182,7 @@ impl ClaimTeacher {
                 half_width_m: Layout::new(&c.layout).half_width_m,
                 offset_scale_m: c.observation.offset_scale_m,
             },
-            step_reach_m: c.uav.v_max_mps * c.episode.dt_s,
+            step_reach_m: c.uav.v_max_mps * c.episode.dt_s * f64::from(c.maddpg.action_repeat),
         })
     }
 
@@ -194,7 +194,7 @@ impl ClaimTeacher {
             return [0.0, 0.0, (2.0 * MIN_POWER_FRACTION - 1.0) as f32];
         }
         let d = self.code.decode((f64::from(c[0]), f64::from(c[1])));
-        // The fraction of this step's reach that lands on the target, at most all of it.
+        // The fraction of this decision's reach that lands on the target, at most all of it.
         let s = 1.0 / d[0].hypot(d[1]).max(self.step_reach_m);
         let power = (users / USERS_AT_FULL_POWER).clamp(MIN_POWER_FRACTION, 1.0);
         [

@@ -180,7 +180,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let n_envs = cfg.train.envs_per_actor as usize;
     let mut rollout = Rollout::new(cfg, layout.clone(), id, seed, n_envs);
     rollout.set_explore(first.1);
-    let steps_per_batch = (params.max_batch_rows / n_envs).max(1);
+    let steps_per_batch = rollout.decisions_per_batch(params.max_batch_rows);
     let rows = steps_per_batch * n_envs;
     let step_len = n_envs * layout.len;
 
@@ -191,6 +191,9 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let mut pending: VecDeque<EpisodeRecord> = VecDeque::new();
     let mut env_steps = 0u64;
     let mut episodes = 0u64;
+    // The version of the last batch delivered (lockstep: one batch per version).
+    let mut sent_version = 0u64;
+    let lockstep = cfg.train.lockstep;
     let pid = std::process::id();
     let exit = 'run: loop {
         if let Some(sig) = signals::requested() {
@@ -226,15 +229,33 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
                 break ActorExit::LearnerGone;
             }
         }
+        if lockstep && nets.version() <= sent_version {
+            // One batch per weights version: wait for the next one, until the next heartbeat
+            // at most, so that control messages and the learner's liveness are still tended.
+            let wait = next_heartbeat
+                .saturating_duration_since(Instant::now())
+                .max(Duration::from_millis(1));
+            match weights.wait_for_version(sent_version + 1, wait, |h, p| {
+                nets.set_flat(p, h.version).map(|()| h.explore != 0)
+            }) {
+                Ok(Ok(explore)) => rollout.set_explore(explore),
+                Ok(Err(e)) => return Err(ActorError::Weights(e)),
+                Err(WireError::Timeout { .. }) => {}
+                Err(e) => return Err(e.into()),
+            }
+            continue;
+        }
         let mut batch = tx.loan(rows)?.zeroed();
         for s in 0..steps_per_batch {
-            // New weights between steps (never within one).
-            match weights
-                .receive_latest(|h, p| nets.set_flat(p, h.version).map(|()| h.explore != 0))?
-            {
-                Recv::Msg(Ok(explore)) => rollout.set_explore(explore),
-                Recv::Msg(Err(e)) => return Err(ActorError::Weights(e)),
-                Recv::Empty | Recv::Rejected(_) => {}
+            // New weights between steps (never within one); in lockstep none can come.
+            if !lockstep {
+                match weights
+                    .receive_latest(|h, p| nets.set_flat(p, h.version).map(|()| h.explore != 0))?
+                {
+                    Recv::Msg(Ok(explore)) => rollout.set_explore(explore),
+                    Recv::Msg(Err(e)) => return Err(ActorError::Weights(e)),
+                    Recv::Empty | Recv::Rejected(_) => {}
+                }
             }
             rollout.step(
                 &mut nets,
@@ -248,6 +269,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
         let k = pending.len().min(MAX_EPISODES_PER_BATCH);
         let out = batch.send(nets.version(), &pending.make_contiguous()[..k])?;
         if out.delivered {
+            sent_version = nets.version();
             pending.drain(..out.episodes_sent);
         } else {
             // Not delivered: keep the episodes for the next batch, and look at the learner.

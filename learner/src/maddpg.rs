@@ -47,7 +47,7 @@ const HEAD_INIT: f32 = 3e-3;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hyper {
     pub critic_input: CriticInput,
-    /// γ, discount.
+    /// The discount of a row's bootstrap: γ^k, k = `maddpg.action_repeat` env steps per row.
     pub gamma: f32,
     /// τ, Polyak rate.
     pub tau: f32,
@@ -75,7 +75,8 @@ impl Hyper {
         let m = &c.maddpg;
         Hyper {
             critic_input: m.critic_input,
-            gamma: m.gamma as f32,
+            // A row spans k steps (maddpg.action_repeat): its target bootstraps with γ^k.
+            gamma: m.gamma.powi(m.action_repeat as i32) as f32,
             tau: m.tau as f32,
             actor_lr: m.actor_lr,
             critic_lr: m.critic_lr,

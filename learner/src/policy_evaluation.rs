@@ -79,7 +79,11 @@ pub fn policy_by_name(
         let a = actors.ok_or(PolicyEvaluationError::NoCheckpoint)?;
         check_dims(a, config)?;
         let nets = ActorNets::from_flat(&a.shape, a.map, &a.params, a.weights_version)?;
-        return Ok(Box::new(Decentralised::new(nets, a.dims.obs)));
+        return Ok(Box::new(Decentralised::new(
+            nets,
+            a.dims.obs,
+            a.config.maddpg.action_repeat,
+        )));
     }
     baselines::by_name(name, config)
         .map_err(|m| PolicyEvaluationError::UnknownPolicy(format!("{m}; or `{TRAINED}`")))

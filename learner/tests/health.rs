@@ -161,9 +161,18 @@ fn the_max_nonfinite_th_refusal_stops_with_an_error_naming_the_update() {
     assert!(msg.contains("critic loss of agent 0"), "{msg}");
 }
 
-/// A transport that delivers the given batches once, then nothing; weights go nowhere.
+/// A transport that delivers the given batches once, then nothing; weights go nowhere. Batch
+/// k comes from actor k with the first weights: one lockstep round.
 struct Scripted {
     batches: Vec<Vec<f32>>,
+    actors: u32,
+}
+
+impl Scripted {
+    fn new(batches: Vec<Vec<f32>>) -> Scripted {
+        let actors = batches.len() as u32;
+        Scripted { batches, actors }
+    }
 }
 
 impl Source for Scripted {
@@ -174,14 +183,23 @@ impl Source for Scripted {
         f: &mut dyn FnMut(&BatchMeta, &[f32]),
     ) -> Result<usize, TransportError> {
         let n = max_batches.min(self.batches.len());
-        let meta = BatchMeta::default();
-        for b in self.batches.drain(..n) {
+        let first = self.actors - self.batches.len() as u32;
+        for (k, b) in self.batches.drain(..n).enumerate() {
+            let meta = BatchMeta {
+                actor_id: first + k as u32,
+                policy_version: 1,
+                ..BatchMeta::default()
+            };
             f(&meta, &b);
         }
         if n == 0 {
             return Err(TransportError::Interrupted("script done"));
         }
         Ok(n)
+    }
+
+    fn roster(&self) -> Vec<u32> {
+        (0..self.actors).collect()
     }
 }
 
@@ -201,9 +219,7 @@ fn rows_with_non_finite_values_are_dropped_at_ingest_and_counted() {
     a[3 * rl + 1] = f32::NAN; // row 3
     a[9 * rl + rl - 1] = f32::INFINITY; // row 9
     let b = rows(16, rl, 5);
-    let mut t = Scripted {
-        batches: vec![a, b],
-    };
+    let mut t = Scripted::new(vec![a, b]);
     let _ = l.run(&mut t, 1, |_, _| {});
     assert_eq!(l.counters.rows_received, 32);
     assert_eq!(l.counters.rows_nonfinite, 2);

@@ -29,7 +29,7 @@ fn maddpg_reward_rises_clearly_above_random() {
     let mut p = Vec::new();
     l.maddpg.actor_params(&mut p);
     let nets = ActorNets::from_flat(&l.actor_shape(), l.maddpg.actor_map, &p, 1).unwrap();
-    let mut trained = Decentralised::new(nets, l.layout.dims.obs);
+    let mut trained = Decentralised::new(nets, l.layout.dims.obs, c.maddpg.action_repeat);
     let learned = evaluate(&c, &mut trained, 10, 5, |_| {}).summary();
     let mut random = baselines::by_name("random", &c).unwrap();
     let rand = evaluate(&c, random.as_mut(), 10, 5, |_| {}).summary();

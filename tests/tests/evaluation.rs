@@ -109,9 +109,19 @@ struct Trained {
     stdout: String,
 }
 
+static RUN: OnceLock<Trained> = OnceLock::new();
+
+/// Removes the shared run when the test process exits (statics are never dropped).
+extern "C" fn remove_trained_run() {
+    if let Some(parent) = RUN.get().and_then(|t| t.dir.parent()) {
+        let _ = std::fs::remove_dir_all(parent);
+    }
+}
+
 fn trained() -> &'static Trained {
-    static RUN: OnceLock<Trained> = OnceLock::new();
     RUN.get_or_init(|| {
+        // SAFETY: registers a plain extern "C" function that takes no arguments.
+        unsafe { libc::atexit(remove_trained_run) };
         let dir = unique_dir("run").join("run");
         let d = dir.display().to_string();
         let mut args = vec![

@@ -3,12 +3,14 @@
 
 use super::transport::{BatchMeta, Sink, Source, TransportError, WeightsMsg};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::nn::MlpShape;
+use uavnes_shared::wire::MAX_EPISODES_PER_BATCH;
 use uavnes_shared::{ActorMap, Config, RowLayout};
 
 struct Weights {
@@ -107,14 +109,32 @@ fn actor_thread(
     };
     let mut rollout = Rollout::new(c, layout.clone(), id, run_seed, n_envs);
     rollout.set_explore(first.explore);
-    let steps_per_batch = (c.ipc.batch_rows as usize / n_envs).max(1);
+    let steps_per_batch = rollout.decisions_per_batch(c.ipc.batch_rows as usize);
     let mut seq = 0;
+    // The version of the last batch sent (lockstep: one batch per version).
+    let mut sent_version = 0;
+    // Episodes travel as on the wire, at most MAX_EPISODES_PER_BATCH with a batch and the
+    // rest with the next: both transports then log (and schedule) the same episodes alike.
+    let mut finished = Vec::new();
+    let mut pending = VecDeque::new();
     while !stop.load(Ordering::SeqCst) {
-        if let Some(w) = weights.try_iter().last() {
+        let newer = if c.train.lockstep && nets.version() <= sent_version {
+            match weights.recv_timeout(Duration::from_millis(50)) {
+                Ok(w) => Some(w),
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => return,
+            }
+        } else {
+            weights.try_iter().last()
+        };
+        if let Some(w) = newer {
             if nets.set_flat(&w.params, w.version).is_err() {
                 return;
             }
             rollout.set_explore(w.explore);
+            if c.train.lockstep && nets.version() <= sent_version {
+                continue;
+            }
         }
         let mut rows = vec![0f32; steps_per_batch * n_envs * layout.len];
         let mut meta = BatchMeta {
@@ -124,14 +144,20 @@ fn actor_thread(
             episodes: Vec::new(),
         };
         for chunk in rows.chunks_exact_mut(n_envs * layout.len) {
-            rollout.step(&mut nets, chunk, &mut meta.episodes);
+            rollout.step(&mut nets, chunk, &mut finished);
         }
+        pending.extend(finished.drain(..));
+        let k = pending.len().min(MAX_EPISODES_PER_BATCH);
+        meta.episodes.extend(pending.drain(..k));
         seq += 1;
         let mut item = (meta, rows);
         // Backpressure: wait while the learner does not take rows, but notice a stop.
         loop {
             match tx.send_timeout(item, Duration::from_millis(50)) {
-                Ok(()) => break,
+                Ok(()) => {
+                    sent_version = nets.version();
+                    break;
+                }
                 Err(crossbeam_channel::SendTimeoutError::Timeout(back)) => {
                     if stop.load(Ordering::SeqCst) {
                         return;
@@ -172,6 +198,12 @@ impl Source for InProcess {
             }
         }
         Ok(n)
+    }
+
+    fn roster(&self) -> Vec<u32> {
+        (0..self.threads.len() as u32)
+            .filter(|&id| !self.threads[id as usize].is_finished())
+            .collect()
     }
 
     /// SIGINT / SIGTERM (when `signals::install` ran) end the run, received or not.

@@ -1364,6 +1364,10 @@ impl Source for IpcTransport {
         self.poll().map_err(failed)?;
         self.check()
     }
+
+    fn roster(&self) -> Vec<u32> {
+        self.live_actor_ids()
+    }
 }
 
 impl Sink for IpcTransport {

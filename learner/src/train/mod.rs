@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod health;
 pub mod in_process;
 pub mod ipc;
+pub mod lockstep;
 pub mod metrics;
 pub mod transport;
 
@@ -119,89 +120,25 @@ impl Learner {
             .with_context(|| format!("creating {}", self.run_dir.display()))?;
         let mut metrics = MetricsWriter::open(&self.run_dir.join("metrics.csv"))?;
         let start = Instant::now() - Duration::from_secs_f64(self.counters.wall_s);
-        let b = self.config.maddpg.batch_size as usize;
-        let on_full = self.config.rate_limiter.on_full;
+        let lockstep = self.config.train.lockstep;
         let mut totals = Totals::default();
+        let mut round = lockstep::Round::default();
         let mut last_checkpoint = self.counters.episodes;
         let mut checkpoint_failures = 0u32;
         // The episode of the checkpoint on disk (the one a resume starts from), when known.
         let mut on_disk = (self.counters.episodes > 0).then_some(self.counters.episodes);
         self.publish(transport)?;
         while self.counters.episodes < target_episodes {
-            transport.maintain()?;
-            let can_sample = self.limiter.can_sample(b);
-            let batch_rows = self.config.ipc.batch_rows as usize;
-            // Block: take only the batches the limiter lets in; the rest wait in the transport,
-            // which holds the actors back. Drop: take everything, drop what does not fit.
-            let max_batches = match on_full {
-                OnFull::Block => {
-                    self.limiter
-                        .insertable(MAX_BATCHES_PER_RECEIVE * batch_rows)
-                        / batch_rows
-                }
-                OnFull::Drop => MAX_BATCHES_PER_RECEIVE,
+            if let Err(e) = transport.maintain() {
+                self.keep_unfinished_round(&mut round, &mut totals);
+                return Err(e.into());
+            }
+            let round_done = if lockstep {
+                self.lockstep_round(transport, &mut round, &mut totals)?
+            } else {
+                self.free_running_step(transport, &mut totals)?;
+                false
             };
-            let can_insert = max_batches > 0;
-            if can_insert {
-                // Wait for data only when there is nothing else to do.
-                let timeout = if can_sample {
-                    Duration::ZERO
-                } else {
-                    Duration::from_millis(100)
-                };
-                let waited = Instant::now();
-                let replay = &mut self.replay;
-                let limiter = &mut self.limiter;
-                let counters = &mut self.counters;
-                let finished = &mut totals.pending;
-                let got = transport.receive(timeout, max_batches, &mut |meta, rows| {
-                    let row_len = replay.row_len();
-                    let bad = health::nonfinite_rows(rows, row_len);
-                    counters.rows_received += (rows.len() / row_len) as u64;
-                    counters.rows_nonfinite += bad as u64;
-                    let n = rows.len() / row_len - bad;
-                    let admit = match on_full {
-                        // A batch may exceed the announced size by a remainder: admit it whole.
-                        OnFull::Block => {
-                            limiter.insert(n);
-                            true
-                        }
-                        OnFull::Drop => limiter.try_insert(n),
-                    };
-                    if admit && bad == 0 {
-                        // The learner's one copy: transport memory → replay ring.
-                        let _ = replay.insert(rows);
-                    } else if admit {
-                        health::for_each_finite_run(rows, row_len, |run| {
-                            let _ = replay.insert(run);
-                        });
-                    } else {
-                        limiter.record_dropped(n);
-                        counters.rows_dropped += n as u64;
-                    }
-                    finished.extend(meta.episodes.iter().map(|e| (meta.actor_id, *e)));
-                })?;
-                if got == 0 && !can_sample {
-                    self.limiter.record_sample_blocked(waited.elapsed());
-                }
-            }
-            if self.limiter.can_sample(b) {
-                let t0 = Instant::now();
-                let stats = self.update_once()?;
-                if !can_insert {
-                    self.limiter.record_insert_blocked(t0.elapsed());
-                }
-                if let Some(stats) = stats {
-                    totals.add_update(&stats);
-                    if self
-                        .counters
-                        .updates
-                        .is_multiple_of(u64::from(self.config.maddpg.updates_per_publish))
-                    {
-                        self.publish(transport)?;
-                    }
-                }
-            }
             // Episodes finished: log, schedule, checkpoint.
             let pending = std::mem::take(&mut totals.pending);
             for (actor, ep) in pending {
@@ -232,7 +169,8 @@ impl Learner {
                     e,
                 );
                 self.maddpg.set_learning_rates(lr_a, lr_c);
-                if e == self.config.noise.off_after_episode {
+                // Lockstep publishes once per round, below; its weights carry the flag.
+                if e == self.config.noise.off_after_episode && !lockstep {
                     self.publish(transport)?;
                 }
             }
@@ -270,6 +208,9 @@ impl Learner {
                     }
                 }
             }
+            if round_done && self.counters.episodes < target_episodes {
+                self.publish(transport)?;
+            }
             progress(self, &totals);
         }
         self.counters.wall_s = start.elapsed().as_secs_f64();
@@ -283,6 +224,152 @@ impl Learner {
             crate::figures::training_curve(&self.run_dir.join("metrics.csv"), &self.run_dir, decay)
                 .context("training-curve figure")?;
         Ok(())
+    }
+
+    /// Free-running: takes what the rate limiter lets in, updates when it lets the learner
+    /// sample, and publishes every `maddpg.updates_per_publish` updates.
+    fn free_running_step(
+        &mut self,
+        transport: &mut dyn Transport,
+        totals: &mut Totals,
+    ) -> anyhow::Result<()> {
+        let b = self.config.maddpg.batch_size as usize;
+        let on_full = self.config.rate_limiter.on_full;
+        let can_sample = self.limiter.can_sample(b);
+        let batch_rows = self.config.ipc.batch_rows as usize;
+        // Block: take only the batches the limiter lets in; the rest wait in the transport,
+        // which holds the actors back. Drop: take everything, drop what does not fit.
+        let max_batches = match on_full {
+            OnFull::Block => {
+                self.limiter
+                    .insertable(MAX_BATCHES_PER_RECEIVE * batch_rows)
+                    / batch_rows
+            }
+            OnFull::Drop => MAX_BATCHES_PER_RECEIVE,
+        };
+        let can_insert = max_batches > 0;
+        if can_insert {
+            // Wait for data only when there is nothing else to do.
+            let timeout = if can_sample {
+                Duration::ZERO
+            } else {
+                Duration::from_millis(100)
+            };
+            let waited = Instant::now();
+            let finished = &mut totals.pending;
+            let got = transport.receive(timeout, max_batches, &mut |meta, rows| {
+                self.ingest(meta, rows, on_full, finished)
+            })?;
+            if got == 0 && !can_sample {
+                self.limiter.record_sample_blocked(waited.elapsed());
+            }
+        }
+        if self.limiter.can_sample(b) {
+            let t0 = Instant::now();
+            let stats = self.update_once()?;
+            if !can_insert {
+                self.limiter.record_insert_blocked(t0.elapsed());
+            }
+            if let Some(stats) = stats {
+                totals.add_update(&stats);
+                if self
+                    .counters
+                    .updates
+                    .is_multiple_of(u64::from(self.config.maddpg.updates_per_publish))
+                {
+                    self.publish(transport)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Lockstep ([`lockstep`]): collects the round of the current weights version; once it is
+    /// complete, inserts it in actor-id order and makes every update the rate limiter allows.
+    /// True when the round is done (the caller publishes the next version).
+    fn lockstep_round(
+        &mut self,
+        transport: &mut dyn Transport,
+        round: &mut lockstep::Round,
+        totals: &mut Totals,
+    ) -> anyhow::Result<bool> {
+        let waited = Instant::now();
+        let before = (round.rows_stale, round.rows_stale_nonfinite);
+        let complete = match round.collect(
+            transport,
+            self.counters.weights_version,
+            self.replay.row_len(),
+        ) {
+            Ok(complete) => complete,
+            Err(e) => {
+                self.keep_unfinished_round(round, totals);
+                return Err(e.into());
+            }
+        };
+        self.counters.rows_received += round.rows_stale - before.0;
+        self.counters.rows_dropped += round.rows_stale - before.0;
+        self.counters.rows_nonfinite += round.rows_stale_nonfinite - before.1;
+        if !complete {
+            self.limiter.record_sample_blocked(waited.elapsed());
+            return Ok(false);
+        }
+        for (meta, rows) in round.take() {
+            // Every row of the round goes in: the limiter schedules updates, it does not gate.
+            self.ingest(&meta, &rows, OnFull::Block, &mut totals.pending);
+        }
+        let b = self.config.maddpg.batch_size as usize;
+        while self.limiter.can_sample(b) {
+            if let Some(stats) = self.update_once()? {
+                totals.add_update(&stats);
+            }
+        }
+        Ok(true)
+    }
+
+    /// A run that ends inside a round (a signal, a lost transport) still inserts the batches it
+    /// took off the transport, as a free-running learner would have: every row received is
+    /// counted and in the replay.
+    fn keep_unfinished_round(&mut self, round: &mut lockstep::Round, totals: &mut Totals) {
+        for (meta, rows) in round.take() {
+            self.ingest(&meta, &rows, OnFull::Block, &mut totals.pending);
+        }
+    }
+
+    /// One batch into the replay: non-finite rows are dropped and counted, and with
+    /// [`OnFull::Drop`] so is a batch the rate limiter refuses.
+    fn ingest(
+        &mut self,
+        meta: &transport::BatchMeta,
+        rows: &[f32],
+        on_full: OnFull,
+        finished: &mut Vec<(u32, uavnes_envsim::evaluation::EpisodeStats)>,
+    ) {
+        let row_len = self.replay.row_len();
+        let bad = health::nonfinite_rows(rows, row_len);
+        self.counters.rows_received += (rows.len() / row_len) as u64;
+        self.counters.rows_nonfinite += bad as u64;
+        let n = rows.len() / row_len - bad;
+        let admit = match on_full {
+            // A batch may exceed the announced size by a remainder: admit it whole.
+            OnFull::Block => {
+                self.limiter.insert(n);
+                true
+            }
+            OnFull::Drop => self.limiter.try_insert(n),
+        };
+        if admit && bad == 0 {
+            // The learner's one copy: transport memory → replay ring.
+            let _ = self.replay.insert(rows);
+        } else if admit {
+            let replay = &mut self.replay;
+            health::for_each_finite_run(rows, row_len, |run| {
+                let _ = replay.insert(run);
+            });
+        } else {
+            self.limiter.record_dropped(n);
+            self.counters.rows_dropped += n as u64;
+        }
+        finished.extend(meta.episodes.iter().map(|e| (meta.actor_id, *e)));
     }
 
     /// One guarded update (see [`health`]): `None` when it was refused.

@@ -50,6 +50,10 @@ pub trait Source {
     fn maintain(&mut self) -> Result<(), TransportError> {
         Ok(())
     }
+
+    /// The actors a lockstep round waits for (running, or started and not yet connected), in
+    /// id order.
+    fn roster(&self) -> Vec<u32>;
 }
 
 pub trait Sink {

@@ -355,6 +355,16 @@ pub struct Maddpg {
     /// y_i = r_i + γ·min(Q'_i¹, Q'_i²); the actor ascends Q_i¹. false: MADDPG's one critic.
     #[serde(default, skip_serializing_if = "is_default")]
     pub twin_critics: bool,
+    /// k: each decision a_i = μ_i(o_i) (plus its exploration noise) is held for k env steps
+    /// (action repeat, Mnih et al. 2015; a macro-action of one decision): one replay row per
+    /// decision, carrying r = Σ_{j<k} γ^j r_{t+j} and o_{t+k}, and the targets bootstrap with
+    /// γ^k. A decision then moves the return k times as much as one step's does. 1: the paper's
+    /// one decision per step.
+    #[serde(
+        default = "default_action_repeat",
+        skip_serializing_if = "is_default_action_repeat"
+    )]
+    pub action_repeat: u32,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,
@@ -424,6 +434,14 @@ pub struct Train {
     /// Non-finite updates (loss, priority or parameters) refused before the run stops with an
     /// error: a few are a bad batch, many are a diverged run.
     pub max_nonfinite: u64,
+    /// Rounds of one batch per actor per weights version (docs/architecture.md, "Lockstep"):
+    /// every actor makes one batch with weights version v and waits for v + 1; the learner takes
+    /// the round's batches in actor-id order, makes the updates the rate limiter allows and
+    /// publishes v + 1. The same seed and actor count then give the same run, bit for bit, in
+    /// process or over shared memory. false: free-running actors and learner (the most
+    /// throughput; the interleaving, so the result, varies from run to run).
+    #[serde(default = "default_true", skip_serializing_if = "is_true")]
+    pub lockstep: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -527,4 +545,20 @@ fn default_policy_delay() -> u32 {
 
 fn is_default_policy_delay(v: &u32) -> bool {
     *v == default_policy_delay()
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
+}
+
+fn default_action_repeat() -> u32 {
+    1
+}
+
+fn is_default_action_repeat(v: &u32) -> bool {
+    *v == default_action_repeat()
 }
