@@ -2,6 +2,8 @@
 //! counted, and the `train.max_nonfinite`-th stops the run; non-finite rows from actors are
 //! dropped at ingest.
 
+mod common;
+
 use std::time::Duration;
 use uavnes_learner::maddpg::Maddpg;
 use uavnes_learner::train::health::HealthError;
@@ -12,29 +14,12 @@ use uavnes_shared::config::ConfigBuilder;
 
 fn tiny(max_nonfinite: u64) -> Config {
     ConfigBuilder::new()
-        .text(
-            "tiny",
-            r#"
-[episode]
-steps = 20
-[users]
-count = 40
-[uav]
-count = 2
-[maddpg]
-actor_hidden = [16]
-critic_hidden = [16]
-batch_size = 32
-[replay]
-capacity = 1024
-[rate_limiter]
-min_size_to_sample = 64
-samples_per_insert = 4.0
-error_buffer = 1024.0
-[ipc]
-batch_rows = 16
-"#,
-        )
+        .text("tiny", common::TINY_TOML)
+        .set("maddpg.batch_size=32")
+        .set("rate_limiter.min_size_to_sample=64")
+        .set("rate_limiter.samples_per_insert=4.0")
+        .set("rate_limiter.error_buffer=1024.0")
+        .set("ipc.batch_rows=16")
         .set(&format!("train.max_nonfinite={max_nonfinite}"))
         .build()
         .unwrap()

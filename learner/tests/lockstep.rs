@@ -2,6 +2,8 @@
 //! version, one per roster actor, inserted in actor-id order whatever order they arrived in;
 //! batches of another version, or a second one from an actor, are dropped and counted.
 
+mod common;
+
 use std::time::Duration;
 use uavnes_learner::train::Learner;
 use uavnes_learner::train::lockstep::Round;
@@ -105,29 +107,12 @@ fn an_empty_roster_completes_no_round() {
 #[test]
 fn the_learner_inserts_a_round_in_actor_order_updates_and_publishes_once() {
     let c = ConfigBuilder::new()
-        .text(
-            "tiny",
-            r#"
-[episode]
-steps = 20
-[users]
-count = 40
-[uav]
-count = 2
-[maddpg]
-actor_hidden = [16]
-critic_hidden = [16]
-batch_size = 8
-[replay]
-capacity = 1024
-[rate_limiter]
-min_size_to_sample = 16
-samples_per_insert = 2.0
-error_buffer = 64.0
-[ipc]
-batch_rows = 8
-"#,
-        )
+        .text("tiny", common::TINY_TOML)
+        .set("maddpg.batch_size=8")
+        .set("rate_limiter.min_size_to_sample=16")
+        .set("rate_limiter.samples_per_insert=2.0")
+        .set("rate_limiter.error_buffer=64.0")
+        .set("ipc.batch_rows=8")
         .build()
         .unwrap();
     let dir = std::env::temp_dir().join(format!("uavnes-lockstep-{}", std::process::id()));

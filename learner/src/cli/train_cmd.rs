@@ -144,14 +144,45 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bar_for(learner: &Learner, target: u64) -> ProgressBar {
-    let bar = ProgressBar::new(target);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}")
+/// How often a training whose output is not a terminal (a log file) prints a progress line.
+const PLAIN_PROGRESS_EVERY: Duration = Duration::from_secs(30);
+
+/// A training's progress: a bar on a terminal, or else a plain line every
+/// [`PLAIN_PROGRESS_EVERY`], so that a long run shows progress wherever its output goes.
+struct Progress {
+    bar: ProgressBar,
+    last_plain: Instant,
+}
+
+impl Progress {
+    fn new(learner: &Learner, target: u64) -> Progress {
+        let bar = ProgressBar::new(target);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} ep {elapsed_precise} eta {eta} {msg}",
+            )
             .expect("template"),
-    );
-    bar.set_position(learner.counters.episodes);
-    bar
+        );
+        bar.set_position(learner.counters.episodes);
+        Progress {
+            bar,
+            last_plain: Instant::now(),
+        }
+    }
+
+    fn show(&mut self, episodes: u64, msg: String) {
+        self.bar.set_position(episodes);
+        if !self.bar.is_hidden() {
+            self.bar.set_message(msg);
+        } else if self.last_plain.elapsed() >= PLAIN_PROGRESS_EVERY {
+            self.last_plain = Instant::now();
+            let len = self.bar.length().unwrap_or(0);
+            println!(
+                "episode {episodes}/{len}, {:.0} s: {msg}",
+                self.bar.elapsed().as_secs_f64()
+            );
+        }
+    }
 }
 
 /// The signal a training was interrupted by, if it was (after its checkpoint was written).
@@ -187,7 +218,7 @@ fn train_in_process(
         args.actors as usize,
         seed,
     );
-    let bar = bar_for(learner, target);
+    let mut progress = Progress::new(learner, target);
     let t0 = Instant::now();
     let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
     let mut last_draw = Instant::now();
@@ -195,19 +226,21 @@ fn train_in_process(
         if last_draw.elapsed().as_millis() >= 250 {
             last_draw = Instant::now();
             let dt = t0.elapsed().as_secs_f64().max(1e-9);
-            bar.set_position(l.counters.episodes);
-            bar.set_message(format!(
-                "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | dropped {}",
-                100.0 * t.coverage_ema,
-                t.reward_ema,
-                (l.counters.updates - u0) as f64 / dt,
-                (l.counters.rows_received - r0) as f64 / dt,
-                l.counters.rows_dropped
-            ));
+            progress.show(
+                l.counters.episodes,
+                format!(
+                    "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | dropped {}",
+                    100.0 * t.coverage_ema,
+                    t.reward_ema,
+                    (l.counters.updates - u0) as f64 / dt,
+                    (l.counters.rows_received - r0) as f64 / dt,
+                    l.counters.rows_dropped
+                ),
+            );
         }
     });
     transport.stop();
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     let interrupted = interrupted_by(&result);
     if interrupted.is_some() {
         learner.checkpoint()?;
@@ -267,7 +300,7 @@ fn train_ipc(
     })
     .with_context(|| format!("starting run {run}"))?;
     let view = transport.view();
-    let bar = bar_for(learner, target);
+    let mut progress = Progress::new(learner, target);
     let t0 = Instant::now();
     let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
     let mut last_draw = Instant::now() - Duration::from_secs(1);
@@ -276,10 +309,10 @@ fn train_ipc(
         v.learner = LearnerView::of(l);
         for m in v.transport.messages.drain(..) {
             // A hidden bar (output not a terminal) drops `println`: print plainly then.
-            if bar.is_hidden() {
+            if progress.bar.is_hidden() {
                 println!("{m}");
             } else {
-                bar.println(m);
+                progress.bar.println(m);
             }
         }
         if last_draw.elapsed().as_millis() >= 250 {
@@ -289,24 +322,26 @@ fn train_ipc(
                 Some((lo, mean, hi)) => format!("lag {lo}/{mean:.1}/{hi}"),
                 None => "lag -".into(),
             };
-            bar.set_position(l.counters.episodes);
-            bar.set_message(format!(
-                "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag}{} | dropped {}",
-                100.0 * t.coverage_ema,
-                t.reward_ema,
-                (l.counters.updates - u0) as f64 / dt,
-                (l.counters.rows_received - r0) as f64 / dt,
-                v.transport.actors_connected,
-                if v.transport.respawns > 0 {
-                    format!(" respawns {}", v.transport.respawns)
-                } else {
-                    String::new()
-                },
-                l.counters.rows_dropped
-            ));
+            progress.show(
+                l.counters.episodes,
+                format!(
+                    "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag}{} | dropped {}",
+                    100.0 * t.coverage_ema,
+                    t.reward_ema,
+                    (l.counters.updates - u0) as f64 / dt,
+                    (l.counters.rows_received - r0) as f64 / dt,
+                    v.transport.actors_connected,
+                    if v.transport.respawns > 0 {
+                        format!(" respawns {}", v.transport.respawns)
+                    } else {
+                        String::new()
+                    },
+                    l.counters.rows_dropped
+                ),
+            );
         }
     });
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     let interrupted = interrupted_by(&result);
     if interrupted.is_some() {
         learner.checkpoint()?;
