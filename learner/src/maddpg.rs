@@ -11,8 +11,11 @@
 //! 1. a'_j = μ'_j(o'_j) for every j (target actors); with `target_noise` σ̃ > 0,
 //!    + clip(N(0, σ̃²), −c, c), kept in [−1, 1] (TD3's target policy smoothing);
 //! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics); with `twin_critics`,
-//!    y_i = r_i + γ·min(Q'_i¹, Q'_i²), and both critics learn it (TD3's clipped double Q). Episodes end only by the time
-//!    limit T, a truncation: the target bootstraps through it (the state carries no clock);
+//!    y_i = r_i + γ·min(Q'_i¹, Q'_i²), and both critics learn it (TD3's clipped double Q);
+//!    with `advantage_learning` α > 0, y_i −= α·(Q'_i(s, a_i ← μ'_i(o_i)) − Q'_i(s, a))
+//!    (Baird 1999's advantage learning, which widens the gap between actions). With
+//!    `action_repeat` k, a row spans k steps and γ is γ^k. Episodes end only by the time limit
+//!    T, a truncation: the target bootstraps through it (the state carries no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
 //!    when `action_l2` > 0), the other agents' actions from the batch (or, with
@@ -65,6 +68,8 @@ pub struct Hyper {
     pub target_noise: f32,
     pub target_noise_clip: f32,
     pub policy_delay: u64,
+    /// α of advantage learning (0: off).
+    pub advantage_learning: f32,
     pub priority: PriorityReduce,
     /// ε of the priority |δ| + ε.
     pub epsilon: f64,
@@ -89,6 +94,7 @@ impl Hyper {
             target_noise: m.target_noise as f32,
             target_noise_clip: m.target_noise_clip as f32,
             policy_delay: u64::from(m.policy_delay),
+            advantage_learning: m.advantage_learning as f32,
             priority: m.priority,
             epsilon: c.replay.epsilon,
         }
@@ -205,6 +211,9 @@ struct Buffers {
     x_current: Vec<f32>,
     /// [s | a with a_i = μ_i(o_i)] of the actor update.
     x_pi: Vec<f32>,
+    /// Advantage learning: [s | a with a_i = μ'_i(o_i)], and Q'_i of it.
+    x_target_pi: Vec<f32>,
+    q_target_pi: Vec<f32>,
     a_new: Vec<f32>,
     /// T(o_i) of the batch, and Q_i with it in place of μ_i(o_i) (then the Q-filter's mask).
     a_teacher: Vec<f32>,
@@ -420,6 +429,28 @@ impl Maddpg {
             }
             for (y, r) in buf.y.iter_mut().zip(&buf.rewards[i]) {
                 *y = r + self.hyper.gamma * *y;
+            }
+            // Advantage learning: y_i −= α (Q'_i(x, a_i ← μ'_i(o_i)) − Q'_i(x, a)).
+            let alpha = self.hyper.advantage_learning;
+            if alpha > 0.0 {
+                let a_target = self.actors[self.actor_map.net(i)].target.forward(
+                    &buf.obs[i],
+                    b,
+                    &mut buf.actor_cache,
+                );
+                buf.x_target_pi.clear();
+                buf.x_target_pi.extend_from_slice(&buf.x);
+                put_actions(&mut buf.x_target_pi, xw, a_at + i * ACTION_DIM, a_target);
+                buf.q_target_pi.clear();
+                buf.q_target_pi.extend_from_slice(critic.target.forward(
+                    &buf.x_target_pi,
+                    b,
+                    &mut buf.critic_cache,
+                ));
+                let q_a = critic.target.forward(&buf.x, b, &mut buf.critic_cache);
+                for ((y, v), q) in buf.y.iter_mut().zip(&buf.q_target_pi).zip(q_a) {
+                    *y -= alpha * (v - q);
+                }
             }
             // 3. The twin first, so that td_abs ends with Q_i's |δ|.
             let clip = self.hyper.critic_grad_clip;
@@ -1054,5 +1085,64 @@ mod tests {
             max_diff(&single, &after(Some(-100.0))) > 1e-4,
             "Q'² far below: y is Q'²'s"
         );
+    }
+
+    /// Advantage learning subtracts α (Q'_0(x, a_0 ← μ'_0(o_0)) − Q'_0(x, a)) from y_0. Where
+    /// that gap is 0 (a target critic blind to a_0, or a batch whose a_0 is μ'_0(o_0)), critic 0
+    /// steps exactly as without it; elsewhere it steps differently.
+    #[test]
+    fn advantage_learning_moves_the_target_by_the_target_critics_action_gap() {
+        let l = RowLayout::from_config(&td3_config(&[]));
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let fresh = |alpha: f64| {
+            let c = td3_config(&[&format!("maddpg.advantage_learning={alpha}")]);
+            let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+            Maddpg::new(&c, l.clone(), &mut rng)
+        };
+        let critic_0_after = |alpha: f64, blind: bool, batch: &SampleBatch| {
+            let mut m = fresh(alpha);
+            if blind {
+                let target = &mut m.critics[0].target;
+                let n_in = target.n_in();
+                let a0 = l.dims.critic_context(m.hyper.critic_input);
+                let hidden = target.layer(0).1.len();
+                let w = target.params_mut();
+                for o in 0..hidden {
+                    w[o * n_in + a0..o * n_in + a0 + ACTION_DIM].fill(0.0);
+                }
+            }
+            m.update(batch, &mut Vec::new()).unwrap();
+            m.critics[0].net.params().to_vec()
+        };
+        assert!(
+            max_diff(
+                &critic_0_after(0.0, false, &batch),
+                &critic_0_after(0.5, false, &batch)
+            ) > 1e-6,
+            "α = 0.5 moves y_0"
+        );
+        assert_eq!(
+            max_diff(
+                &critic_0_after(0.0, true, &batch),
+                &critic_0_after(0.5, true, &batch)
+            ),
+            0.0,
+            "Q'_0 blind to a_0: no gap"
+        );
+        // The batch's a_0 made μ'_0(o_0): no gap either.
+        let m = fresh(0.5);
+        let mut on_policy = batch.clone();
+        let mut cache = Cache::default();
+        for row in on_policy.rows.chunks_exact_mut(l.len) {
+            let o0 = row[l.agent_obs(0)].to_vec();
+            let a = m.actor_of(0).target.forward(&o0, 1, &mut cache).to_vec();
+            row[l.agent_action(0)].copy_from_slice(&a);
+        }
+        let d = max_diff(
+            &critic_0_after(0.0, false, &on_policy),
+            &critic_0_after(0.5, false, &on_policy),
+        );
+        assert!(d < 1e-6, "a_0 = μ'_0(o_0): the critics differ by {d}");
     }
 }

@@ -355,6 +355,12 @@ pub struct Maddpg {
     /// y_i = r_i + γ·min(Q'_i¹, Q'_i²); the actor ascends Q_i¹. false: MADDPG's one critic.
     #[serde(default, skip_serializing_if = "is_default")]
     pub twin_critics: bool,
+    /// α of advantage learning (Baird 1999; Bellemare et al. 2016, "Increasing the action
+    /// gap"): y_i = r_i + γ Q'_i(x', a') − α (Q'_i(x, a_i ← μ'_i(o_i)) − Q'_i(x, a)). The fixed
+    /// point lowers every action by α times its gap to the target policy's, so Q_i separates
+    /// actions more while the noise of r and Q'(x') stays as it was. 0: MADDPG's target.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub advantage_learning: f64,
     /// k: each decision a_i = μ_i(o_i) (plus its exploration noise) is held for k env steps
     /// (action repeat, Mnih et al. 2015; a macro-action of one decision): one replay row per
     /// decision, carrying r = Σ_{j<k} γ^j r_{t+j} and o_{t+k}, and the targets bootstrap with

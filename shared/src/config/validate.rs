@@ -309,6 +309,7 @@ impl Config {
         c.non_negative("maddpg.target_noise", m.target_noise);
         c.non_negative("maddpg.target_noise_clip", m.target_noise_clip);
         c.at_least_one("maddpg.policy_delay", m.policy_delay.into());
+        c.range("maddpg.advantage_learning", m.advantage_learning, 0.0, 0.99);
         c.at_least_one("maddpg.action_repeat", m.action_repeat.into());
         if m.action_repeat > 0 && !self.episode.steps.is_multiple_of(m.action_repeat) {
             c.inconsistent(
