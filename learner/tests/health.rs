@@ -195,6 +195,31 @@ impl Sink for Scripted {
 }
 
 #[test]
+fn a_run_stopped_by_its_health_checkpoints_the_networks_it_had() {
+    let c = tiny(1);
+    let dir = tmp_dir("stopped");
+    let mut l = Learner::new(c, 3, dir.clone()).unwrap();
+    *l.maddpg.critics[0].net.params_mut().last_mut().unwrap() = f32::MAX;
+    let before = fingerprint(&l.maddpg);
+    let rl = l.layout.len;
+    // One round of 4 × 16 rows fills the 64 rows the first sample needs.
+    let mut t = Scripted::new((0..4).map(|k| rows(16, rl, 10 + k)).collect());
+    let e = l.run(&mut t, 1_000, |_, _| {}).unwrap_err();
+    assert!(e.downcast_ref::<HealthError>().is_some(), "{e:#}");
+    let msg = format!("{e:#}");
+    assert!(msg.contains("checkpointed in"), "{msg}");
+    let mut resumed = Learner::new(tiny(1), 3, dir.clone()).unwrap();
+    uavnes_learner::train::checkpoint::load(&dir, &mut resumed).unwrap();
+    assert_eq!(
+        fingerprint(&resumed.maddpg),
+        before,
+        "the networks it had, bit for bit"
+    );
+    assert_eq!(resumed.counters.updates_refused, 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn rows_with_non_finite_values_are_dropped_at_ingest_and_counted() {
     let c = tiny(10);
     let dir = tmp_dir("ingest");

@@ -553,7 +553,8 @@ fn a_diverging_run_stops_after_max_nonfinite_refused_updates() {
     let last = lines.last().unwrap();
     assert!(
         last.starts_with("uavnes: error: ")
-            && last.contains("3 non-finite updates refused (train.max_nonfinite = 3)"),
+            && last.contains("3 non-finite updates refused (train.max_nonfinite = 3)")
+            && last.contains("checkpointed in"),
         "{stderr}"
     );
     let _ = std::fs::remove_dir_all(&dir);

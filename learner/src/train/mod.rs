@@ -109,8 +109,32 @@ impl Learner {
         Ok(())
     }
 
-    /// Trains until `target_episodes` episodes have finished in total, then checkpoints.
+    /// Trains until `target_episodes` episodes have finished in total, then checkpoints. A run
+    /// its health stops ([`health::HealthError`]) checkpoints its networks first: refused
+    /// updates never changed them, so they are the last sound ones.
     pub fn run(
+        &mut self,
+        transport: &mut dyn Transport,
+        target_episodes: u64,
+        progress: impl FnMut(&Learner, &Totals),
+    ) -> anyhow::Result<()> {
+        let result = self.train_until(transport, target_episodes, progress);
+        match result {
+            Err(e) if e.downcast_ref::<health::HealthError>().is_some() => {
+                let dir = self.run_dir.join("checkpoint");
+                Err(match self.checkpoint() {
+                    Ok(()) => e.context(format!(
+                        "the networks before the refused updates are checkpointed in {}",
+                        dir.display()
+                    )),
+                    Err(c) => e.context(format!("and checkpointing them failed too: {c:#}")),
+                })
+            }
+            other => other,
+        }
+    }
+
+    fn train_until(
         &mut self,
         transport: &mut dyn Transport,
         target_episodes: u64,
