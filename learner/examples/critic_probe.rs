@@ -42,6 +42,12 @@ fn main() -> anyhow::Result<()> {
     if c.maddpg.critic_input != CriticInput::JointObservations {
         bail!("critic_probe reads critics of the joint observations");
     }
+    if c.maddpg.action_repeat != 1 {
+        bail!(
+            "critic_probe moves one step's action; this run holds decisions for maddpg.action_repeat = {} steps",
+            c.maddpg.action_repeat
+        );
+    }
     let mut learner = Learner::new(c.clone(), trained.run_seed, dir.clone())?;
     checkpoint::load(&dir, &mut learner)?;
     let m = &learner.maddpg;
