@@ -152,6 +152,11 @@ const PLAIN_PROGRESS_EVERY: Duration = Duration::from_secs(30);
 struct Progress {
     bar: ProgressBar,
     last_plain: Instant,
+    last_draw: Option<Instant>,
+    /// When and at which counters this process's training began (rates are this session's).
+    t0: Instant,
+    updates0: u64,
+    rows0: u64,
 }
 
 impl Progress {
@@ -167,7 +172,34 @@ impl Progress {
         Progress {
             bar,
             last_plain: Instant::now(),
+            last_draw: None,
+            t0: Instant::now(),
+            updates0: learner.counters.updates,
+            rows0: learner.counters.rows_received,
         }
+    }
+
+    /// True at most every 250 ms: when to redraw.
+    fn due(&mut self) -> bool {
+        let due = self
+            .last_draw
+            .is_none_or(|t| t.elapsed() >= Duration::from_millis(250));
+        if due {
+            self.last_draw = Some(Instant::now());
+        }
+        due
+    }
+
+    /// Coverage and reward (moving averages), updates and rows per second.
+    fn rates(&self, l: &Learner, t: &Totals) -> String {
+        let dt = self.t0.elapsed().as_secs_f64().max(1e-9);
+        format!(
+            "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s",
+            100.0 * t.coverage_ema,
+            t.reward_ema,
+            (l.counters.updates - self.updates0) as f64 / dt,
+            (l.counters.rows_received - self.rows0) as f64 / dt,
+        )
     }
 
     fn show(&mut self, episodes: u64, msg: String) {
@@ -219,24 +251,14 @@ fn train_in_process(
         seed,
     );
     let mut progress = Progress::new(learner, target);
-    let t0 = Instant::now();
-    let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
-    let mut last_draw = Instant::now();
     let result = learner.run(&mut transport, target, |l: &Learner, t: &Totals| {
-        if last_draw.elapsed().as_millis() >= 250 {
-            last_draw = Instant::now();
-            let dt = t0.elapsed().as_secs_f64().max(1e-9);
-            progress.show(
-                l.counters.episodes,
-                format!(
-                    "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | dropped {}",
-                    100.0 * t.coverage_ema,
-                    t.reward_ema,
-                    (l.counters.updates - u0) as f64 / dt,
-                    (l.counters.rows_received - r0) as f64 / dt,
-                    l.counters.rows_dropped
-                ),
+        if progress.due() {
+            let msg = format!(
+                "{} | dropped {}",
+                progress.rates(l, t),
+                l.counters.rows_dropped
             );
+            progress.show(l.counters.episodes, msg);
         }
     });
     transport.stop();
@@ -301,9 +323,6 @@ fn train_ipc(
     .with_context(|| format!("starting run {run}"))?;
     let view = transport.view();
     let mut progress = Progress::new(learner, target);
-    let t0 = Instant::now();
-    let (u0, r0) = (learner.counters.updates, learner.counters.rows_received);
-    let mut last_draw = Instant::now() - Duration::from_secs(1);
     let result = learner.run(&mut transport, target, |l: &Learner, t: &Totals| {
         let mut v = view.borrow_mut();
         v.learner = LearnerView::of(l);
@@ -315,30 +334,22 @@ fn train_ipc(
                 progress.bar.println(m);
             }
         }
-        if last_draw.elapsed().as_millis() >= 250 {
-            last_draw = Instant::now();
-            let dt = t0.elapsed().as_secs_f64().max(1e-9);
+        if progress.due() {
             let lag = match v.transport.lag {
                 Some((lo, mean, hi)) => format!("lag {lo}/{mean:.1}/{hi}"),
                 None => "lag -".into(),
             };
-            progress.show(
-                l.counters.episodes,
-                format!(
-                    "cov {:.1}% r/step {:.3} | {:.0} upd/s {:.0} rows/s | {} actors {lag}{} | dropped {}",
-                    100.0 * t.coverage_ema,
-                    t.reward_ema,
-                    (l.counters.updates - u0) as f64 / dt,
-                    (l.counters.rows_received - r0) as f64 / dt,
-                    v.transport.actors_connected,
-                    if v.transport.respawns > 0 {
-                        format!(" respawns {}", v.transport.respawns)
-                    } else {
-                        String::new()
-                    },
-                    l.counters.rows_dropped
-                ),
+            let respawns = match v.transport.respawns {
+                0 => String::new(),
+                n => format!(" respawns {n}"),
+            };
+            let msg = format!(
+                "{} | {} actors {lag}{respawns} | dropped {}",
+                progress.rates(l, t),
+                v.transport.actors_connected,
+                l.counters.rows_dropped
             );
+            progress.show(l.counters.episodes, msg);
         }
     });
     progress.bar.finish_and_clear();
