@@ -11,7 +11,9 @@
 //!   every update the rate limiter allows (`can_sample`), logs the round's episodes, and
 //!   publishes v + 1.
 //!
-//! No actor can run ahead: version v + 1 needs its batch of v. So which weights made which rows,
+//! No actor can run ahead: version v + 1 needs its batch of v. So `rate_limiter.on_full` has
+//! nothing to act on and `maddpg.updates_per_publish` is not used; the rate limiter only says
+//! how many updates a round allows. So which weights made which rows,
 //! the order of the rows in the replay and the updates between them do not depend on timing, and
 //! neither do the PER sampling stream, the schedules or the evaluation at the end. The price is
 //! that actors wait while the learner makes a round's updates, and the learner waits while the
