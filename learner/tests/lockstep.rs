@@ -1,6 +1,6 @@
 //! The lockstep contract (`learner::train::lockstep`): a round is the batches of one weights
 //! version, one per roster actor, inserted in actor-id order whatever order they arrived in;
-//! batches of another version, or a second one from an actor, are dropped and counted.
+//! batches of another version, or a second one from an actor, are handed on as they arrive.
 
 mod common;
 
@@ -79,12 +79,21 @@ fn a_round_completes_when_every_roster_actor_has_its_batch_of_the_version() {
         &[0, 1, 2],
     );
     let mut complete = Vec::new();
+    let mut outside = Vec::new();
     for _ in 0..5 {
-        complete.push(round.collect(&mut src, 5, ROW_LEN).unwrap());
+        let done = round
+            .collect(&mut src, 5, &mut |m, rows| {
+                outside.push((m.actor_id, m.policy_version, rows[0]))
+            })
+            .unwrap();
+        complete.push(done);
     }
     assert_eq!(complete, [false, false, false, false, true]);
-    // The version-4 batch and actor 2's second batch of version 5: 16 rows dropped.
-    assert_eq!(round.rows_stale, 16);
+    assert_eq!(
+        outside,
+        [(0, 4, 9.0), (2, 5, 7.0)],
+        "the version-4 batch and actor 2's second one, as they came"
+    );
     let order: Vec<(u32, f32)> = round
         .take()
         .map(|(m, rows)| (m.actor_id, rows[0]))
@@ -101,7 +110,7 @@ fn a_round_completes_when_every_roster_actor_has_its_batch_of_the_version() {
 fn an_empty_roster_completes_no_round() {
     let mut round = Round::default();
     let mut src = Arrivals::new(&[(0, 1, 0.0)], ROW_LEN, &[]);
-    assert!(!round.collect(&mut src, 1, ROW_LEN).unwrap());
+    assert!(!round.collect(&mut src, 1, &mut |_, _| {}).unwrap());
 }
 
 #[test]
@@ -119,9 +128,16 @@ fn the_learner_inserts_a_round_in_actor_order_updates_and_publishes_once() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut l = Learner::new(c, 3, dir.clone()).unwrap();
     let rl = l.layout.len;
-    // Round 1 arrives 1, 0; round 2 arrives 0, 1; values small enough to be finite rows.
+    // A batch of version 0 (not a round's) first; then round 1 arrives 1, 0 and round 2
+    // arrives 0, 1. Values small enough to be finite rows.
     let mut src = Arrivals::new(
-        &[(1, 1, 0.1), (0, 1, 0.0), (0, 2, 0.2), (1, 2, 0.3)],
+        &[
+            (1, 0, 0.9),
+            (1, 1, 0.1),
+            (0, 1, 0.0),
+            (0, 2, 0.2),
+            (1, 2, 0.3),
+        ],
         rl,
         &[0, 1],
     );
@@ -131,11 +147,16 @@ fn the_learner_inserts_a_round_in_actor_order_updates_and_publishes_once() {
         [1, 2, 3],
         "the first weights, then one per round"
     );
-    let firsts: Vec<f32> = (0..4).map(|b| l.replay.row(b * 8)[0]).collect();
-    assert_eq!(firsts, [0.0, 0.1, 0.2, 0.3], "rounds in actor-id order");
-    // Lockstep makes every update the limiter allows: after 32 rows and k samples of 8,
-    // one more is allowed while diff − 8 ≥ min_diff, diff = 32·2 − 8k, min_diff = 16·2 − 64.
-    let allowed = (0..).take_while(|k| 32.0 * 2.0 - 8.0 * f64::from(*k) - 8.0 >= 16.0 * 2.0 - 64.0);
+    let firsts: Vec<f32> = (0..5).map(|b| l.replay.row(b * 8)[0]).collect();
+    assert_eq!(
+        firsts,
+        [0.9, 0.0, 0.1, 0.2, 0.3],
+        "the outside batch as it came, then the rounds in actor-id order"
+    );
+    assert_eq!((l.counters.rows_received, l.counters.rows_dropped), (40, 0));
+    // Lockstep makes every update the limiter allows: after 40 rows and k samples of 8,
+    // one more is allowed while diff − 8 ≥ min_diff, diff = 40·2 − 8k, min_diff = 16·2 − 64.
+    let allowed = (0..).take_while(|k| 40.0 * 2.0 - 8.0 * f64::from(*k) - 8.0 >= 16.0 * 2.0 - 64.0);
     assert_eq!(l.counters.updates, allowed.count() as u64);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -20,9 +20,10 @@
 //! actors roll out (measured in docs/performance.md).
 //!
 //! A batch tagged with another version than the round's (an actor that joined while the round
-//! was closing, or a replaced one), or a second batch of an actor in one round, is dropped and
-//! counted in `rows_dropped` (its non-finite rows in `rows_nonfinite`, as for any batch); its
-//! actor takes the newer weights and is in the next round. Scaling, a dead actor or a respawn change the roster between rounds:
+//! was closing, or a replaced one), or a second batch of an actor in one round, is not part of
+//! the round: it goes into the replay as it arrives. MADDPG learns off-policy, so its rows are as
+//! good as any; only their place in the replay depends on timing, and such batches come only
+//! from interventions. Its actor takes the newer weights and is in the next round. Scaling, a dead actor or a respawn change the roster between rounds:
 //! the run goes on, but is no longer the same as another run of the seed.
 
 use super::transport::{BatchMeta, Source, TransportError};
@@ -40,31 +41,25 @@ pub struct Round {
     batches: BTreeMap<u32, (BatchMeta, Vec<f32>)>,
     waiting_since: Option<Instant>,
     warned: bool,
-    /// Rows of batches made with another version than their round's.
-    pub rows_stale: u64,
-    /// Non-finite rows among those (the round's own are counted when they are inserted).
-    pub rows_stale_nonfinite: u64,
 }
 
 impl Round {
     /// Receives what arrived (waiting [`RECEIVE_TIMEOUT`] at most) for round `version`; true
-    /// when every actor of the roster has delivered its batch.
+    /// when every actor of the roster has delivered its batch. Batches that are not the round's
+    /// go to `outside` as they arrive.
     pub fn collect(
         &mut self,
         source: &mut dyn Source,
         version: u64,
-        row_len: usize,
+        outside: &mut dyn FnMut(&BatchMeta, &[f32]),
     ) -> Result<bool, TransportError> {
         let since = *self.waiting_since.get_or_insert_with(Instant::now);
         let batches = &mut self.batches;
-        let (stale, stale_nonfinite) = (&mut self.rows_stale, &mut self.rows_stale_nonfinite);
         source.receive(RECEIVE_TIMEOUT, usize::MAX, &mut |meta, rows| {
-            let fresh = meta.policy_version == version && !batches.contains_key(&meta.actor_id);
-            if fresh {
+            if meta.policy_version == version && !batches.contains_key(&meta.actor_id) {
                 batches.insert(meta.actor_id, (meta.clone(), rows.to_vec()));
             } else {
-                *stale += (rows.len() / row_len) as u64;
-                *stale_nonfinite += super::health::nonfinite_rows(rows, row_len) as u64;
+                outside(meta, rows);
             }
         })?;
         let roster = source.roster();

@@ -318,21 +318,18 @@ impl Learner {
         totals: &mut Totals,
     ) -> anyhow::Result<bool> {
         let waited = Instant::now();
-        let before = (round.rows_stale, round.rows_stale_nonfinite);
-        let complete = match round.collect(
-            transport,
-            self.counters.weights_version,
-            self.replay.row_len(),
-        ) {
+        let version = self.counters.weights_version;
+        let finished = &mut totals.pending;
+        let collected = round.collect(transport, version, &mut |meta, rows| {
+            self.ingest(meta, rows, OnFull::Block, finished)
+        });
+        let complete = match collected {
             Ok(complete) => complete,
             Err(e) => {
                 self.keep_unfinished_round(round, totals);
                 return Err(e.into());
             }
         };
-        self.counters.rows_received += round.rows_stale - before.0;
-        self.counters.rows_dropped += round.rows_stale - before.0;
-        self.counters.rows_nonfinite += round.rows_stale_nonfinite - before.1;
         if !complete {
             self.limiter.record_sample_blocked(waited.elapsed());
             return Ok(false);
