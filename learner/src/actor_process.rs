@@ -61,10 +61,8 @@ pub struct ActorOptions {
     /// `None`: the learner assigns a free id.
     pub id: Option<u32>,
     pub config: Config,
-    /// `None`: the learner's run seed (sent with its Accept).
+    /// `None`: the learner's run seed (sent with its Accept, as is the id's generation).
     pub seed: Option<u64>,
-    /// Earlier processes of this id (0 for the first): see `streams::actor_generation_seed`.
-    pub generation: u32,
 }
 
 /// Why the actor stopped.
@@ -163,11 +161,11 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let seed = uavnes_shared::streams::actor_generation_seed(
         opts.seed.unwrap_or(accepted.run_seed),
         id,
-        opts.generation,
+        accepted.generation,
     );
     println!(
         "actor {id} of run {run}: generation {}, rollout seed {seed}",
-        opts.generation
+        accepted.generation
     );
     tx.wait_connected(timeout)?;
     let first = weights.wait_for_version(1, timeout, |h, p| {

@@ -173,6 +173,8 @@ pub struct Spawner {
 #[derive(Debug)]
 pub struct ChildActor {
     pub id: u32,
+    /// Earlier processes of this id; the learner's Accept hands it to the actor.
+    pub generation: u32,
     pub child: Child,
     pub started: Instant,
     /// When it was asked to stop (then SIGTERM, then SIGKILL if it does not go).
@@ -216,10 +218,10 @@ impl Children {
         &self.spawner
     }
 
-    /// Starts `uavnes actor --run RUN --id ID --config RUN_DIR/config.toml --seed S
-    /// --generation G`, output into `actor-<id>.log` (appended: a restarted id keeps its
-    /// history). `generation` counts the earlier processes of this id (their random streams
-    /// must not repeat).
+    /// Starts `uavnes actor --run RUN --id ID --config RUN_DIR/config.toml --seed S`, output
+    /// into `actor-<id>.log` (appended: a restarted id keeps its history). `generation` counts
+    /// the earlier processes of this id (their random streams must not repeat); the learner's
+    /// Accept tells it to the actor.
     pub fn spawn(&mut self, id: u32, generation: u32) -> Result<u32, SupervisorError> {
         let s = &self.spawner;
         let log = s.log_dir.join(format!("actor-{id}.log"));
@@ -245,8 +247,6 @@ impl Children {
             .arg(&s.config_path)
             .arg("--seed")
             .arg(s.seed.to_string())
-            .arg("--generation")
-            .arg(generation.to_string())
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err)
@@ -259,6 +259,7 @@ impl Children {
         let pid = child.id();
         self.live.push(ChildActor {
             id,
+            generation,
             child,
             started: Instant::now(),
             stop_requested: None,

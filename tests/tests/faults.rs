@@ -105,6 +105,45 @@ fn seeds_in_log(path: &Path) -> Vec<(u32, u64)> {
 
 // ---------------------------------------------------------------------------------------------
 
+/// The learner's Accept carries the id's generation: an actor started by hand in the id of a
+/// dead one does not replay the dead one's random streams.
+#[test]
+fn an_actor_started_by_hand_in_a_dead_actors_id_takes_its_next_generation() {
+    let run = Run::new("hgen");
+    let mut learner = run.train(2, LONG, &["--set", "ipc.max_respawns=0"]);
+    let lines = learner
+        .wait_lines(2, Duration::from_secs(20), joined)
+        .unwrap_or_else(|| panic!("actors did not join:\n{}", learner.transcript()));
+    let (victim, first) = lines.iter().filter_map(|l| actor_of(l)).max().unwrap();
+    signal(first, libc::SIGKILL);
+    learner
+        .wait_line(Duration::from_secs(5), |l| {
+            actor_of(l) == Some((victim, first)) && l.contains("respawn limit reached")
+        })
+        .unwrap_or_else(|| panic!("the death was not noticed:\n{}", learner.transcript()));
+    let (id, cfg) = (victim.to_string(), run.config());
+    let mut hand = Proc::spawn(&["actor", "--run", &run.id, "--id", &id, "--config", &cfg]);
+    let line = hand
+        .wait_line(Duration::from_secs(20), |l| l.contains(": generation "))
+        .unwrap_or_else(|| panic!("the actor did not start:\n{}", hand.transcript()));
+    let dead = seeds_in_log(&run.dir.join(format!("actor-{victim}.log")));
+    assert_eq!(
+        dead.iter().map(|s| s.0).collect::<Vec<_>>(),
+        [0],
+        "{dead:?}"
+    );
+    let want = ": generation 1, rollout seed ";
+    assert!(line.contains(want), "{line}");
+    let seed: u64 = line.split(want).nth(1).unwrap().trim().parse().unwrap();
+    assert_ne!(seed, dead[0].1, "the dead actor's streams again");
+    run.interrupt(&mut learner);
+    let st = hand
+        .wait_exit(Duration::from_secs(5))
+        .unwrap_or_else(|| panic!("the actor is still running:\n{}", hand.transcript()));
+    assert!(st.success(), "{}", hand.transcript());
+    run.assert_clean(Duration::from_secs(3));
+}
+
 #[test]
 fn a_killed_actor_is_respawned_with_its_id_up_to_the_limit() {
     let run = Run::new("resp");

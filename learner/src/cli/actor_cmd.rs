@@ -17,10 +17,6 @@ pub struct ActorArgs {
     /// Run seed for this actor's random streams (default: the learner's).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Earlier processes of this id in the run (the learner passes it when it respawns an
-    /// actor): the actor's random streams derive from it, so it does not replay them.
-    #[arg(long, default_value_t = 0, hide = true)]
-    pub generation: u32,
     /// The run's config: pass `--config <RUN_DIR>/config.toml`, or the fingerprints differ
     /// and the learner refuses the actor.
     #[command(flatten)]
@@ -36,7 +32,6 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
         id: args.id,
         config,
         seed: args.seed,
-        generation: args.generation,
     })?;
     let why = match r.exit {
         ActorExit::Shutdown => "the learner ended the run".to_string(),

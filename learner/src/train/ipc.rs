@@ -199,6 +199,8 @@ pub struct ActorSession {
     pub id: u32,
     pub pid: u32,
     pub spawned: bool,
+    /// Earlier processes of this id (its random streams derive from it).
+    pub generation: u32,
     /// "running", "left", "stopped", "died", "killed", "removed".
     pub end: String,
     pub batches_received: u64,
@@ -597,6 +599,7 @@ impl IpcTransport {
                     actor_id: id,
                     pid,
                     run_seed: self.run_seed,
+                    generation: 0,
                 })?;
                 return Ok(());
             }
@@ -611,6 +614,7 @@ impl IpcTransport {
                         actor_id: id,
                         pid,
                         run_seed: self.run_seed,
+                        generation: 0,
                     })?;
                     Ok(())
                 }
@@ -624,10 +628,12 @@ impl IpcTransport {
         if let Some(slot) = &self.wire().slots[idx] {
             if slot.session.pid == pid && !slot.gone() {
                 // A repeated Join (the actor did not see our Accept): accept again.
+                let generation = slot.session.generation;
                 self.wire().control.send(Control::Accept {
                     actor_id,
                     pid,
                     run_seed: self.run_seed,
+                    generation,
                 })?;
                 return Ok(());
             }
@@ -649,11 +655,20 @@ impl IpcTransport {
             return Ok(self.refuse(actor_id, pid, RefuseReason::IdTaken)?);
         }
         self.reservations.retain(|r| r.pid != pid);
-        let spawned = self
+        let child_generation = self
             .children
             .as_ref()
             .and_then(|c| c.by_id(actor_id))
-            .is_some_and(|c| c.pid() == pid);
+            .filter(|c| c.pid() == pid)
+            .map(|c| c.generation);
+        let spawned = child_generation.is_some();
+        // A spawned actor has the generation it was spawned with; one started by hand takes the
+        // id's next, so that it does not replay the streams of the id's earlier processes.
+        let generation = child_generation.unwrap_or_else(|| {
+            let g = self.generations[idx];
+            self.generations[idx] += 1;
+            g
+        });
         let wire = self.wire.as_mut().expect("wire");
         // The actor's publisher exists (it creates it before joining), so the subscriber
         // attaches at once: the learner's half of the start-up handshake.
@@ -672,6 +687,7 @@ impl IpcTransport {
                 id: actor_id,
                 pid,
                 spawned,
+                generation,
                 end: "running".into(),
                 ..Default::default()
             },
@@ -683,6 +699,7 @@ impl IpcTransport {
             actor_id,
             pid,
             run_seed: self.run_seed,
+            generation,
         })?;
         // Its weights subscriber exists since before the Join: hand it the current weights.
         wire.weights.update_connections()?;

@@ -403,10 +403,12 @@ impl ControlClient {
                     actor_id: a,
                     pid: p,
                     run_seed,
+                    generation,
                 }) if mine(a) && p == pid => {
                     return Ok(Accepted {
                         actor_id: a,
                         run_seed,
+                        generation,
                     });
                 }
                 Recv::Msg(Control::Refuse {
@@ -457,4 +459,6 @@ pub struct Accepted {
     pub actor_id: u32,
     /// The learner's run seed.
     pub run_seed: u64,
+    /// Earlier processes of this id: see `streams::actor_generation_seed`.
+    pub generation: u32,
 }

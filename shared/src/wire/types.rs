@@ -50,6 +50,8 @@ pub enum HeaderError {
     NonFinite { field: &'static str },
     #[error("unknown control message kind {0}")]
     UnknownKind(u32),
+    #[error("actor generation {0} out of range")]
+    Generation(u64),
     #[error("unknown refuse reason {0}")]
     UnknownReason(u32),
     #[error("target of {got} actors exceeds the maximum of {max}")]
@@ -509,11 +511,14 @@ pub enum Control {
         actor_id: u32,
     },
     /// The join is accepted (or, for an [`ANY_ACTOR`] join, `actor_id` is reserved for `pid`).
-    /// `run_seed`: the learner's run seed, from which the actor's random streams derive.
+    /// `run_seed`: the learner's run seed, from which the actor's random streams derive;
+    /// `generation`: the processes of this id before this one (spawned or started by hand), so
+    /// that a replacement never replays its predecessor's streams (0 for a reservation).
     Accept {
         actor_id: u32,
         pid: u32,
         run_seed: u64,
+        generation: u32,
     },
     Refuse {
         actor_id: u32,
@@ -594,11 +599,13 @@ impl From<Control> for ControlMsg {
                 actor_id,
                 pid,
                 run_seed,
+                generation,
             } => {
                 m.kind = kind::ACCEPT;
                 m.actor_id = actor_id;
                 m.pid = pid;
                 m.a = run_seed;
+                m.b = u64::from(generation);
             }
             Control::Refuse {
                 actor_id,
@@ -680,6 +687,7 @@ impl ControlMsg {
                 actor_id: self.actor_id,
                 pid: self.pid,
                 run_seed: self.a,
+                generation: u32::try_from(self.b).map_err(|_| HeaderError::Generation(self.b))?,
             },
             kind::REFUSE => {
                 let reason = u32::try_from(self.a)
@@ -893,6 +901,7 @@ mod tests {
                 actor_id: 0,
                 pid: 5,
                 run_seed: 42,
+                generation: 3,
             },
             Control::Refuse {
                 actor_id: 40,
