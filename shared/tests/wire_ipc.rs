@@ -159,6 +159,7 @@ fn learner(run: RunId, p: WireParams, n_actors: usize) -> LearnerResult {
                         actor_id,
                         pid,
                         run_seed: 7,
+                        generation: 0,
                     })
                     .unwrap();
                 }
@@ -347,6 +348,7 @@ fn join_refused_on_fingerprint_mismatch_and_taken_id() {
                                 actor_id,
                                 pid,
                                 run_seed: 1,
+                                generation: 0,
                             }
                         };
                         ctl.send(reply).unwrap();
