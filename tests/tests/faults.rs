@@ -105,22 +105,31 @@ fn seeds_in_log(path: &Path) -> Vec<(u32, u64)> {
 
 // ---------------------------------------------------------------------------------------------
 
+/// Trains `run` with 2 actors and `ipc.max_respawns = respawns`, SIGKILLs the higher id's process
+/// once both joined, and waits for the learner's line about it that contains all of `announced`.
+/// Returns the learner, the id and the dead pid.
+fn kill_the_second_actor(run: &Run, respawns: u32, announced: &[&str]) -> (Proc, u32, u32) {
+    let respawns = format!("ipc.max_respawns={respawns}");
+    let learner = run.train(2, LONG, &["--set", &respawns]);
+    let lines = learner
+        .wait_lines(2, Duration::from_secs(20), joined)
+        .unwrap_or_else(|| panic!("actors did not join:\n{}", learner.transcript()));
+    let (victim, pid) = lines.iter().filter_map(|l| actor_of(l)).max().unwrap();
+    signal(pid, libc::SIGKILL);
+    learner
+        .wait_line(Duration::from_secs(5), |l| {
+            actor_of(l) == Some((victim, pid)) && announced.iter().all(|a| l.contains(a))
+        })
+        .unwrap_or_else(|| panic!("no line with {announced:?}:\n{}", learner.transcript()));
+    (learner, victim, pid)
+}
+
 /// The learner's Accept carries the id's generation: an actor started by hand in the id of a
 /// dead one does not replay the dead one's random streams.
 #[test]
 fn an_actor_started_by_hand_in_a_dead_actors_id_takes_its_next_generation() {
     let run = Run::new("hgen");
-    let mut learner = run.train(2, LONG, &["--set", "ipc.max_respawns=0"]);
-    let lines = learner
-        .wait_lines(2, Duration::from_secs(20), joined)
-        .unwrap_or_else(|| panic!("actors did not join:\n{}", learner.transcript()));
-    let (victim, first) = lines.iter().filter_map(|l| actor_of(l)).max().unwrap();
-    signal(first, libc::SIGKILL);
-    learner
-        .wait_line(Duration::from_secs(5), |l| {
-            actor_of(l) == Some((victim, first)) && l.contains("respawn limit reached")
-        })
-        .unwrap_or_else(|| panic!("the death was not noticed:\n{}", learner.transcript()));
+    let (mut learner, victim, _) = kill_the_second_actor(&run, 0, &["respawn limit reached"]);
     let (id, cfg) = (victim.to_string(), run.config());
     let mut hand = Proc::spawn(&["actor", "--run", &run.id, "--id", &id, "--config", &cfg]);
     let line = hand
@@ -147,19 +156,11 @@ fn an_actor_started_by_hand_in_a_dead_actors_id_takes_its_next_generation() {
 #[test]
 fn a_killed_actor_is_respawned_with_its_id_up_to_the_limit() {
     let run = Run::new("resp");
-    let mut learner = run.train(2, LONG, &["--set", "ipc.max_respawns=1"]);
-    let lines = learner
-        .wait_lines(2, Duration::from_secs(20), joined)
-        .unwrap_or_else(|| panic!("actors did not join:\n{}", learner.transcript()));
-    let (victim, first) = lines.iter().filter_map(|l| actor_of(l)).max().unwrap();
-    signal(first, libc::SIGKILL);
-    learner
-        .wait_line(Duration::from_secs(5), |l| {
-            actor_of(l) == Some((victim, first))
-                && l.contains("killed by signal 9")
-                && l.contains("respawning it (respawn 1 of 1")
-        })
-        .unwrap_or_else(|| panic!("no respawn announced:\n{}", learner.transcript()));
+    let (mut learner, victim, first) = kill_the_second_actor(
+        &run,
+        1,
+        &["killed by signal 9", "respawning it (respawn 1 of 1"],
+    );
     // The same id joins again, from a new process.
     let line = learner
         .wait_line(Duration::from_secs(20), |l| {
