@@ -154,7 +154,9 @@ impl Learner {
         self.publish(transport)?;
         while self.counters.episodes < target_episodes {
             if let Err(e) = transport.maintain() {
-                self.keep_unfinished_round(&mut round, &mut totals);
+                // A run that ends inside a round (a signal, a lost transport) still inserts
+                // what it took off the transport: every row received is in the replay.
+                self.insert_round(&mut round, &mut totals);
                 return Err(e.into());
             }
             let round_done = if lockstep {
@@ -326,7 +328,7 @@ impl Learner {
         let complete = match collected {
             Ok(complete) => complete,
             Err(e) => {
-                self.keep_unfinished_round(round, totals);
+                self.insert_round(round, totals);
                 return Err(e.into());
             }
         };
@@ -334,10 +336,7 @@ impl Learner {
             self.limiter.record_sample_blocked(waited.elapsed());
             return Ok(false);
         }
-        for (meta, rows) in round.take() {
-            // Every row of the round goes in: the limiter schedules updates, it does not gate.
-            self.ingest(&meta, &rows, OnFull::Block, &mut totals.pending);
-        }
+        self.insert_round(round, totals);
         let b = self.config.maddpg.batch_size as usize;
         while self.limiter.can_sample(b) {
             if let Some(stats) = self.update_once()? {
@@ -347,10 +346,9 @@ impl Learner {
         Ok(true)
     }
 
-    /// A run that ends inside a round (a signal, a lost transport) still inserts the batches it
-    /// took off the transport, as a free-running learner would have: every row received is
-    /// counted and in the replay.
-    fn keep_unfinished_round(&mut self, round: &mut lockstep::Round, totals: &mut Totals) {
+    /// The round's batches into the replay, in actor-id order, every row of them: in lockstep
+    /// the rate limiter schedules the updates, it does not gate the inserts.
+    fn insert_round(&mut self, round: &mut lockstep::Round, totals: &mut Totals) {
         for (meta, rows) in round.take() {
             self.ingest(&meta, &rows, OnFull::Block, &mut totals.pending);
         }
