@@ -13,11 +13,12 @@ use crate::channel::ChannelModel;
 use crate::energy::{GbsPowerModel, UavEnergyModel};
 use crate::layout::{Layout, Xy};
 use crate::observation::View;
-use crate::radio::{Coverage, Links, coverage_fraction};
+use crate::radio::{Coverage, Links, coverage_fraction, covered_without};
+use crate::shaping::{self, Shaping};
 use crate::traffic::Traffic;
 use crate::users::{place_users, uniform_in};
 use rand::SeedableRng;
-use uavnes_shared::config::CellMode;
+use uavnes_shared::config::{CellMode, RewardCoverage};
 use uavnes_shared::streams::{StreamRng, mix64};
 use uavnes_shared::{Config, Dims};
 
@@ -84,8 +85,12 @@ pub struct Env {
     start_power_w: f64,
     w_coverage: f64,
     w_energy: f64,
-    /// Train on the fleet's coverage C(t) instead of C_i(t) (`reward.coverage`).
-    team_coverage: bool,
+    /// The coverage term the agents are trained on (`reward.coverage`).
+    trained_coverage: RewardCoverage,
+    /// Scratch for C_{−i}: the powers with one UAV silent.
+    silent_powers_w: Vec<f64>,
+    /// `reward.shaping` > 0: the potential-based term added to the trained rewards.
+    shaping: Option<Shaping>,
     half_width_m: f64,
     demand_scale_mbps: f64,
     radius_m: f64,
@@ -121,6 +126,10 @@ pub struct Env {
     cell_unserved: Vec<u32>,
     cell_uncovered: Vec<u32>,
     links: Links,
+    /// Per link user: the GBS interference at its mean (no Rayleigh draw), W, and the mean
+    /// demand of its traffic class, bit/s: what the shaping potential sees.
+    mean_gbs_interference_w: Vec<f64>,
+    forecast_demand_bps: Vec<f64>,
     coverage: Coverage,
     rewards: Vec<f64>,
     c_per_uav: Vec<f64>,
@@ -153,7 +162,9 @@ impl Env {
             start_power_w: c.uav.start_power_fraction * c.uav.p_max_w,
             w_coverage: c.reward.w_coverage,
             w_energy: c.reward.w_energy,
-            team_coverage: c.reward.coverage == uavnes_shared::config::RewardCoverage::Team,
+            trained_coverage: c.reward.coverage,
+            silent_powers_w: vec![0.0; n],
+            shaping: (c.reward.shaping > 0.0).then(|| Shaping::new(c)),
             half_width_m: layout.half_width_m,
             demand_scale_mbps: c.observation.demand_scale_mbps,
             radius_m: c.observation.radius_m,
@@ -181,6 +192,8 @@ impl Env {
             cell_unserved: vec![0; k],
             cell_uncovered: vec![0; k],
             links: Links::default(),
+            mean_gbs_interference_w: Vec::with_capacity(m),
+            forecast_demand_bps: Vec::with_capacity(m),
             coverage: Coverage::default(),
             rewards: vec![0.0; n],
             c_per_uav: vec![0.0; n],
@@ -261,6 +274,7 @@ impl Env {
         self.covered_last.clear();
         self.covered_last.resize(m, false);
         self.refresh();
+        self.start_shaping();
     }
 
     /// Sets an explicit state with the mean channel (|h̃|² = 1, no shadowing). For the
@@ -296,6 +310,7 @@ impl Env {
         self.covered_last.clear();
         self.covered_last.resize(m, false);
         self.refresh();
+        self.start_shaping();
     }
 
     /// Derives what the current demands and cell states imply: cell loads, who needs service,
@@ -315,6 +330,8 @@ impl Env {
         let k = self.layout.n_cells();
         self.needs_service.clear();
         self.links.clear(n);
+        self.mean_gbs_interference_w.clear();
+        self.forecast_demand_bps.clear();
         self.cell_centroid_xy_m
             .iter_mut()
             .for_each(|c| *c = [0.0; 2]);
@@ -343,6 +360,7 @@ impl Env {
             }
             let rx = &self.gbs_rx_w[j * k..(j + 1) * k];
             let mut interference = 0.0;
+            let mut mean_interference = 0.0;
             for l in 0..k {
                 if states[l].is_active() {
                     let h2 = if self.mean_channel {
@@ -351,8 +369,12 @@ impl Env {
                         ChannelModel::rayleigh_power(&mut self.rng_fading)
                     };
                     interference += self.cell_load[l] * rx[l] * h2;
+                    mean_interference += self.cell_load[l] * rx[l];
                 }
             }
+            self.mean_gbs_interference_w.push(mean_interference);
+            self.forecast_demand_bps
+                .push(self.traffic.forecast_mbps(j) * 1e6);
             self.links
                 .push_user(j as u32, self.users_xy_m[j], demand[j], interference);
         }
@@ -400,11 +422,12 @@ impl Env {
             let r19 = self.w_coverage * self.c_per_uav[i] - energy_term;
             info.mean_reward += r19 / n as f64;
             info.uav_energy_j += e;
-            self.rewards[i] = if self.team_coverage {
-                self.w_coverage * info.coverage - energy_term
-            } else {
-                r19
+            let trained = match self.trained_coverage {
+                RewardCoverage::Own => self.c_per_uav[i],
+                RewardCoverage::Team => info.coverage,
+                RewardCoverage::Difference => info.coverage - self.coverage_without(i, s),
             };
+            self.rewards[i] = self.w_coverage * trained - energy_term;
         }
         self.covered_last.iter_mut().for_each(|c| *c = false);
         for (&j, &c) in self.links.users.iter().zip(&self.coverage.covered) {
@@ -424,7 +447,48 @@ impl Env {
         }
         self.cells.step(self.t, &self.cell_demand_mbps);
         self.refresh();
+        if let Some(sh) = &mut self.shaping {
+            let users = shaping::Users {
+                xy_m: &self.links.xy_m,
+                demand_bps: &self.forecast_demand_bps,
+                gbs_interference_w: &self.mean_gbs_interference_w,
+            };
+            let fleet = shaping::Fleet {
+                xy_m: &self.uav_xy_m,
+                powers_w: &self.uav_power_w,
+            };
+            sh.step(&self.channel, &users, &fleet, &mut self.rewards);
+        }
         info
+    }
+
+    /// C_{−i}(t): the fleet's coverage of this step had UAV `i` been silent.
+    fn coverage_without(&mut self, i: usize, sleeping: usize) -> f64 {
+        self.silent_powers_w.copy_from_slice(&self.uav_power_w);
+        self.silent_powers_w[i] = 0.0;
+        let covered = covered_without(&self.links, &self.channel, &self.silent_powers_w, i);
+        coverage_fraction(covered, sleeping)
+    }
+
+    /// The potentials of the state just set (reset, explicit state).
+    fn start_shaping(&mut self) {
+        if let Some(sh) = &mut self.shaping {
+            let users = shaping::Users {
+                xy_m: &self.links.xy_m,
+                demand_bps: &self.forecast_demand_bps,
+                gbs_interference_w: &self.mean_gbs_interference_w,
+            };
+            let fleet = shaping::Fleet {
+                xy_m: &self.uav_xy_m,
+                powers_w: &self.uav_power_w,
+            };
+            sh.start(&self.channel, &users, &fleet);
+        }
+    }
+
+    /// Φ_i of the current state (`reward.shaping`; 0 without it).
+    pub fn potential(&self, i: usize) -> f64 {
+        self.shaping.as_ref().map_or(0.0, |sh| sh.potential(i))
     }
 
     /// (Σ GBS energy, Σ All-Cell-ON energy) of the current step, J.
@@ -543,7 +607,8 @@ impl Env {
         &self.coverage
     }
     /// The reward each agent is trained on at the last step: eq. 19's r_i, or with
-    /// `reward.coverage = "team"` the fleet's coverage C(t) in place of C_i(t).
+    /// `reward.coverage = "team"` the fleet's coverage C(t) in place of C_i(t); with
+    /// `reward.shaping`, plus γΦ_i(s') − Φ_i(s) (`shaping`).
     pub fn rewards(&self) -> &[f64] {
         &self.rewards
     }

@@ -18,6 +18,7 @@ pub mod evaluation;
 pub mod layout;
 pub mod observation;
 pub mod radio;
+pub mod shaping;
 pub mod traffic;
 pub mod users;
 pub mod vec_env;

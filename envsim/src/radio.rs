@@ -129,6 +129,21 @@ impl Links {
     }
 }
 
+/// Users covered with UAV `silent` switched off: neither serving nor interfering, so
+/// C_{−i} = this / S. `powers_w` must hold 0 for `silent` (the caller's copy).
+pub fn covered_without(links: &Links, ch: &ChannelModel, powers_w: &[f64], silent: usize) -> u32 {
+    debug_assert_eq!(powers_w[silent], 0.0);
+    let mut covered = 0;
+    for s in 0..links.len() {
+        let best = (0..links.n_uavs())
+            .filter(|&i| i != silent)
+            .map(|i| links.sinr(ch, powers_w, s, i))
+            .fold(0.0, f64::max);
+        covered += u32::from(ch.rate_bps(best) >= links.demand_bps[s]);
+    }
+    covered
+}
+
 /// C_i = covered users associated with UAV i / all sleeping-cell users (0 when there are none).
 pub fn coverage_fraction(covered: u32, n_sleeping: usize) -> f64 {
     if n_sleeping == 0 {

@@ -159,6 +159,8 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "target_noise_clip",
         "policy_delay",
         "twin_critics",
+        "shaping",
+        "shaping_margin",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -177,6 +179,8 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["maddpg.target_noise_clip=0.3"],
         &["maddpg.policy_delay=2"],
         &["maddpg.twin_critics=true"],
+        &["reward.shaping=1"],
+        &["reward.shaping_margin=0.3"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

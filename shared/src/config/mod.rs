@@ -234,6 +234,18 @@ pub struct Reward {
     /// Whose coverage an agent is trained on (evaluation always reports eq. 19).
     #[serde(default)]
     pub coverage: RewardCoverage,
+    /// β of potential-based shaping (envsim's `shaping`): the critics learn
+    /// r_i + γΦ_i(s') − Φ_i(s) with Φ_i = β ω1 ĉ_i / (1 − γ), ĉ_i the coverage UAV i's position
+    /// and power promise under the mean channel. 0: eq. 19 as the paper trains on it.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub shaping: f64,
+    /// τ of ĉ_i: a user counts σ(ln(R̄/R_req)/τ), R̄ its mean-channel rate and R_req its traffic
+    /// class's mean demand (the smaller τ, the closer to the hard QoS test of eq. 12).
+    #[serde(
+        default = "default_shaping_margin",
+        skip_serializing_if = "is_default_shaping_margin"
+    )]
+    pub shaping_margin: f64,
 }
 
 /// The coverage term of the reward the critics learn.
@@ -246,6 +258,11 @@ pub enum RewardCoverage {
     /// C(t) = Σ_i C_i(t), the fleet's coverage (the objective of P1) with the agent's own
     /// energy term: leaving a cluster a partner also covers costs the leaver nothing.
     Team,
+    /// C(t) − C_{−i}(t), the fleet's coverage less what it would be with UAV i silent: agent
+    /// i's own contribution to P1's objective (a difference reward, Wolpert & Tumer 2002). Its
+    /// action moves it exactly as it moves C(t), while the partners' own luck cancels out; a
+    /// UAV that takes users a partner would serve anyway earns nothing for them.
+    Difference,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -559,6 +576,14 @@ fn default_true() -> bool {
 
 fn is_true(v: &bool) -> bool {
     *v
+}
+
+fn default_shaping_margin() -> f64 {
+    0.5
+}
+
+fn is_default_shaping_margin(v: &f64) -> bool {
+    *v == default_shaping_margin()
 }
 
 fn default_action_repeat() -> u32 {

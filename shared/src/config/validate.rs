@@ -265,6 +265,8 @@ impl Config {
 
         c.non_negative("reward.w_coverage", self.reward.w_coverage);
         c.non_negative("reward.w_energy", self.reward.w_energy);
+        c.range("reward.shaping", self.reward.shaping, 0.0, 10.0);
+        c.positive("reward.shaping_margin", self.reward.shaping_margin);
 
         let b = &self.baselines;
         c.at_least_one("baselines.knn_restarts", b.knn_restarts.into());

@@ -1,0 +1,231 @@
+//! Potential-based reward shaping (Ng, Harada & Russell 1999; for Markov games Devlin &
+//! Kudenko 2011), `reward.shaping = β`.
+//!
+//! The critics learn r̃_i = r_i + γ Φ_i(s') − Φ_i(s). Over any trajectory the added terms
+//! telescope to γ^T Φ_i(s_T) − Φ_i(s_0), which no action after s_0 can change at the horizon's
+//! end alone, so the shaping leaves the optimal policies as they were. What it changes is where
+//! a move's worth shows: a UAV that moves towards users it will cover is paid for it in the
+//! reward of that very step, instead of the critic having to carry a 0.1–0.4 % change of the
+//! return through many bootstraps (docs/experiments.md, "critic_probe").
+//!
+//! Φ_i(s) = β ω1 ĉ_i(s) / (1 − γ): the discounted coverage term agent i would earn if the
+//! fleet held its positions and powers. ĉ_i estimates the coverage term agent i is trained on
+//! (`reward.coverage`: eq. 19's C_i, the fleet's C, or C − C_{−i}) under the mean channel and
+//! the users' mean demands:
+//! - association to the UAV of best mean SINR (eq. 8 with |h̃|² = 1 and the GBS interference
+//!   at its mean, no Rayleigh draw);
+//! - a user counts σ(ln(R̄ / R_req) / τ), R̄ = B log2(1 + SINR̄) (eq. 10) and R_req the mean of
+//!   its traffic class: a smooth version of eq. 12's QoS test, so a 20 m move changes ĉ_i.
+//!
+//! Mean channel and mean demand keep Φ free of this step's fading and traffic noise, which the
+//! factor 1/(1 − γ) would otherwise amplify twentyfold. Evaluation reports eq. 19 unshaped.
+
+use crate::channel::ChannelModel;
+use crate::layout::{Xy, distance_m};
+use uavnes_shared::Config;
+use uavnes_shared::config::RewardCoverage;
+
+/// The shaping of one environment: β, γ, τ and the potentials of the current state.
+#[derive(Debug, Clone)]
+pub struct Shaping {
+    /// β ω1 / (1 − γ): Φ_i = scale · ĉ_i.
+    scale: f64,
+    gamma: f64,
+    margin: f64,
+    /// Which coverage ĉ_i estimates: the one the agents are trained on.
+    coverage: RewardCoverage,
+    /// ĉ_i of the current state.
+    c_hat: Vec<f64>,
+    /// ĉ_i of the next state, while a step pays the difference.
+    c_next: Vec<f64>,
+    /// Scratch: the soft coverage per UAV of one pass, and one user's mean-channel gains.
+    per_uav: Vec<f64>,
+    gains: Vec<f64>,
+}
+
+/// The sleeping-cell users of one state as the potential sees them.
+pub struct Users<'a> {
+    pub xy_m: &'a [Xy],
+    /// Mean demand of each user's traffic class, bit/s.
+    pub demand_bps: &'a [f64],
+    /// Σ_ℓ active η_ℓ P_BS G_ℓj 10^(−S/10), W: the GBS interference at its mean.
+    pub gbs_interference_w: &'a [f64],
+}
+
+/// Where the UAVs are and what they send.
+pub struct Fleet<'a> {
+    pub xy_m: &'a [Xy],
+    pub powers_w: &'a [f64],
+}
+
+impl Shaping {
+    /// β ≥ 0, ω1, γ < 1 per env step and τ > 0 from `c`.
+    pub fn new(c: &Config) -> Self {
+        let r = &c.reward;
+        let n = c.uav.count as usize;
+        Shaping {
+            scale: r.shaping * r.w_coverage / (1.0 - c.maddpg.gamma),
+            gamma: c.maddpg.gamma,
+            margin: r.shaping_margin,
+            coverage: r.coverage,
+            c_hat: vec![0.0; n],
+            c_next: vec![0.0; n],
+            per_uav: vec![0.0; n],
+            gains: vec![0.0; n],
+        }
+    }
+
+    /// Φ_i of the current state.
+    pub fn potential(&self, i: usize) -> f64 {
+        self.scale * self.c_hat[i]
+    }
+
+    /// Sets the potentials of a new episode's first state.
+    pub fn start(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet) {
+        let mut c = std::mem::take(&mut self.c_hat);
+        self.estimate(ch, users, fleet, &mut c);
+        self.c_hat = c;
+    }
+
+    /// Moves to the state s' and adds γΦ_i(s') − Φ_i(s) to each `rewards[i]`.
+    pub fn step(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet, rewards: &mut [f64]) {
+        let mut next = std::mem::take(&mut self.c_next);
+        self.estimate(ch, users, fleet, &mut next);
+        for ((r, b), a) in rewards.iter_mut().zip(&self.c_hat).zip(&next) {
+            *r += self.scale * (self.gamma * a - b);
+        }
+        self.c_next = std::mem::replace(&mut self.c_hat, next);
+    }
+
+    /// ĉ_i into `out`: the soft version of the coverage term agent i is trained on
+    /// (`reward.coverage`): C_i, C, or C − C_{−i}.
+    fn estimate(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet, out: &mut [f64]) {
+        let (m, g) = (self.margin, &mut self.gains);
+        expected_coverage(ch, users, fleet, m, None, g, &mut self.per_uav);
+        let total: f64 = self.per_uav.iter().sum();
+        match self.coverage {
+            RewardCoverage::Own => out.copy_from_slice(&self.per_uav),
+            RewardCoverage::Team => out.iter_mut().for_each(|c| *c = total),
+            RewardCoverage::Difference => {
+                for (i, c) in out.iter_mut().enumerate() {
+                    expected_coverage(ch, users, fleet, m, Some(i), g, &mut self.per_uav);
+                    *c = total - self.per_uav.iter().sum::<f64>();
+                }
+            }
+        }
+    }
+}
+
+/// ĉ_i for every UAV into `out` (len N): the mean-channel, mean-demand, soft-QoS version of
+/// eq. 19's C_i, with UAV `silent` (if any) neither serving nor interfering. Σ_i ĉ_i ≤ 1; all
+/// zero when no user needs service. `gains` is scratch (len N).
+pub fn expected_coverage(
+    ch: &ChannelModel,
+    users: &Users,
+    fleet: &Fleet,
+    margin: f64,
+    silent: Option<usize>,
+    gains: &mut [f64],
+    out: &mut [f64],
+) {
+    out.iter_mut().for_each(|c| *c = 0.0);
+    let s = users.xy_m.len();
+    let n = fleet.xy_m.len();
+    if s == 0 || (n == 1 && silent.is_some()) {
+        return;
+    }
+    for u in 0..s {
+        let mut received = 0.0;
+        for i in 0..n {
+            gains[i] = if Some(i) == silent {
+                0.0
+            } else {
+                fleet.powers_w[i] * ch.a2g_gain_lin(distance_m(fleet.xy_m[i], users.xy_m[u]))
+            };
+            received += gains[i];
+        }
+        // Eq. 8 at |h̃|² = 1: the best UAV has the largest P_i w_ij, whatever the others send.
+        let (best, own) =
+            (0..n)
+                .filter(|&i| Some(i) != silent)
+                .fold((0, f64::NEG_INFINITY), |(b, g), i| {
+                    if gains[i] > g { (i, gains[i]) } else { (b, g) }
+                });
+        let sinr = own / (ch.noise_w + received - own + users.gbs_interference_w[u]);
+        let log_margin = (ch.rate_bps(sinr) / users.demand_bps[u]).ln();
+        out[best] += logistic(log_margin / margin);
+    }
+    out.iter_mut().for_each(|c| *c /= s as f64);
+}
+
+fn logistic(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use uavnes_shared::config::ConfigBuilder;
+
+    fn channel() -> ChannelModel {
+        ChannelModel::new(&ConfigBuilder::new().build().unwrap())
+    }
+
+    /// Five users around (0, 0) with 2 Mbit/s each, no GBS interference.
+    fn run(ch: &ChannelModel, uavs: &[Xy], powers_w: &[f64], silent: Option<usize>) -> Vec<f64> {
+        let xy: Vec<Xy> = (0..5).map(|k| [10.0 * k as f64, -5.0 * k as f64]).collect();
+        let users = Users {
+            xy_m: &xy,
+            demand_bps: &[2e6; 5],
+            gbs_interference_w: &[0.0; 5],
+        };
+        let fleet = Fleet {
+            xy_m: uavs,
+            powers_w,
+        };
+        let mut gains = vec![0.0; uavs.len()];
+        let mut out = vec![f64::NAN; uavs.len()];
+        expected_coverage(ch, &users, &fleet, 0.5, silent, &mut gains, &mut out);
+        out
+    }
+
+    #[test]
+    fn the_potential_rises_as_a_uav_closes_in_and_counts_each_user_once() {
+        let ch = channel();
+        let mut last = 0.0;
+        for d in [3000.0, 1500.0, 800.0, 400.0, 200.0, 0.0] {
+            let c = run(&ch, &[[d, 0.0], [5000.0, 5000.0]], &[1.0, 1.0], None);
+            assert!(c[0] > last, "ĉ_0 {} at {d} m after {last}", c[0]);
+            assert!(c.iter().all(|v| (0.0..=1.0).contains(v)));
+            assert!(c.iter().sum::<f64>() <= 1.0 + 1e-12);
+            last = c[0];
+        }
+        assert!(last > 0.9, "a UAV above its users: ĉ_0 = {last}");
+        // Two UAVs over the same users share them and interfere: together below one alone.
+        let both = run(&ch, &[[0.0, 0.0], [30.0, 0.0]], &[1.0, 1.0], None);
+        assert!(both.iter().sum::<f64>() < last);
+    }
+
+    #[test]
+    fn a_silent_uav_serves_no_one_and_stops_interfering() {
+        let ch = channel();
+        let uavs = [[0.0, 0.0], [40.0, 0.0]];
+        let all = run(&ch, &uavs, &[1.0, 1.0], None);
+        let quiet = run(&ch, &uavs, &[1.0, 1.0], Some(1));
+        assert_eq!(quiet[1], 0.0);
+        assert!(quiet[0] > all[0], "{} vs {}", quiet[0], all[0]);
+        assert_eq!(run(&ch, &uavs[..1], &[1.0], Some(0)), vec![0.0]);
+        let none = Users {
+            xy_m: &[],
+            demand_bps: &[],
+            gbs_interference_w: &[],
+        };
+        let fleet = Fleet {
+            xy_m: &uavs,
+            powers_w: &[1.0, 1.0],
+        };
+        let mut out = [f64::NAN; 2];
+        expected_coverage(&ch, &none, &fleet, 0.5, None, &mut [0.0; 2], &mut out);
+        assert_eq!(out, [0.0, 0.0]);
+    }
+}
