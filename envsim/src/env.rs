@@ -274,7 +274,7 @@ impl Env {
         self.covered_last.clear();
         self.covered_last.resize(m, false);
         self.refresh();
-        self.start_shaping();
+        self.shape(true);
     }
 
     /// Sets an explicit state with the mean channel (|h̃|² = 1, no shadowing). For the
@@ -310,7 +310,7 @@ impl Env {
         self.covered_last.clear();
         self.covered_last.resize(m, false);
         self.refresh();
-        self.start_shaping();
+        self.shape(true);
     }
 
     /// Derives what the current demands and cell states imply: cell loads, who needs service,
@@ -447,18 +447,7 @@ impl Env {
         }
         self.cells.step(self.t, &self.cell_demand_mbps);
         self.refresh();
-        if let Some(sh) = &mut self.shaping {
-            let users = shaping::Users {
-                xy_m: &self.links.xy_m,
-                demand_bps: &self.forecast_demand_bps,
-                gbs_interference_w: &self.mean_gbs_interference_w,
-            };
-            let fleet = shaping::Fleet {
-                xy_m: &self.uav_xy_m,
-                powers_w: &self.uav_power_w,
-            };
-            sh.step(&self.channel, &users, &fleet, &mut self.rewards);
-        }
+        self.shape(false);
         info
     }
 
@@ -470,8 +459,9 @@ impl Env {
         coverage_fraction(covered, sleeping)
     }
 
-    /// The potentials of the state just set (reset, explicit state).
-    fn start_shaping(&mut self) {
+    /// With `reward.shaping`, the potentials of the state just reached: those of an episode's
+    /// first state (`first`), or else the step's γΦ_i(s') − Φ_i(s) added to the rewards.
+    fn shape(&mut self, first: bool) {
         if let Some(sh) = &mut self.shaping {
             let users = shaping::Users {
                 xy_m: &self.links.xy_m,
@@ -482,7 +472,11 @@ impl Env {
                 xy_m: &self.uav_xy_m,
                 powers_w: &self.uav_power_w,
             };
-            sh.start(&self.channel, &users, &fleet);
+            if first {
+                sh.start(&self.channel, &users, &fleet);
+            } else {
+                sh.step(&self.channel, &users, &fleet, &mut self.rewards);
+            }
         }
     }
 

@@ -1,10 +1,11 @@
 //! Potential-based reward shaping (Ng, Harada & Russell 1999; for Markov games Devlin &
 //! Kudenko 2011), `reward.shaping = β`.
 //!
-//! The critics learn r̃_i = r_i + γ Φ_i(s') − Φ_i(s). Over any trajectory the added terms
-//! telescope to γ^T Φ_i(s_T) − Φ_i(s_0), which no action after s_0 can change at the horizon's
-//! end alone, so the shaping leaves the optimal policies as they were. What it changes is where
-//! a move's worth shows: a UAV that moves towards users it will cover is paid for it in the
+//! The critics learn r̃_i = r_i + γ Φ_i(s') − Φ_i(s). Over a trajectory the added terms
+//! telescope to γ^T Φ_i(s_T) − Φ_i(s_0). The critics bootstrap through the time limit, so for
+//! them Q̃_i(s, a) = Q_i(s, a) − Φ_i(s): every action's value at s moves by the same amount,
+//! and the ranking of actions, hence the optimal policies, stays as it was. What changes is
+//! where a move's worth shows: a UAV that moves towards users it will cover is paid for it in the
 //! reward of that very step, instead of the critic having to carry a 0.1–0.4 % change of the
 //! return through many bootstraps (docs/experiments.md, "critic_probe").
 //!
