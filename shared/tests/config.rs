@@ -35,6 +35,16 @@ fn every_invalid_field_gives_its_own_error() {
         ["channel.bandwidth_hz"]
     );
     assert_eq!(invalid_fields(&["maddpg.gamma=inf"]), ["maddpg.gamma"]);
+    assert_eq!(invalid_fields(&["reward.shaping=-1"]), ["reward.shaping"]);
+    assert_eq!(
+        invalid_fields(&["reward.shaping_margin=0"]),
+        ["reward.shaping_margin"]
+    );
+    assert_eq!(
+        invalid_fields(&["reward.shaping=1", "maddpg.gamma=1"]),
+        ["reward.shaping"]
+    );
+    assert!(ConfigBuilder::new().set("maddpg.gamma=1").build().is_ok());
     // Several bad fields: one error each, in field order.
     assert_eq!(
         invalid_fields(&["uav.p_max_w=-1", "users.count=0", "replay.alpha=2.0"]),

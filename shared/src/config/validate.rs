@@ -267,6 +267,12 @@ impl Config {
         c.non_negative("reward.w_energy", self.reward.w_energy);
         c.range("reward.shaping", self.reward.shaping, 0.0, 10.0);
         c.positive("reward.shaping_margin", self.reward.shaping_margin);
+        if self.reward.shaping > 0.0 && self.maddpg.gamma >= 1.0 {
+            c.inconsistent(
+                "reward.shaping",
+                "needs maddpg.gamma < 1: the potential is β ω1 ĉ_i / (1 − γ)".to_string(),
+            );
+        }
 
         let b = &self.baselines;
         c.at_least_one("baselines.knn_restarts", b.knn_restarts.into());
