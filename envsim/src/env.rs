@@ -127,7 +127,7 @@ pub struct Env {
     cell_uncovered: Vec<u32>,
     links: Links,
     /// Per link user: the GBS interference at its mean (no Rayleigh draw), W, and the mean
-    /// demand of its traffic class, bit/s: what the shaping potential sees.
+    /// demand of its traffic class, bit/s: what the shaping potential sees (empty without it).
     mean_gbs_interference_w: Vec<f64>,
     forecast_demand_bps: Vec<f64>,
     coverage: Coverage,
@@ -332,6 +332,8 @@ impl Env {
         self.links.clear(n);
         self.mean_gbs_interference_w.clear();
         self.forecast_demand_bps.clear();
+        // Only the shaping potential reads these.
+        let shaped = self.shaping.is_some();
         self.cell_centroid_xy_m
             .iter_mut()
             .for_each(|c| *c = [0.0; 2]);
@@ -369,12 +371,16 @@ impl Env {
                         ChannelModel::rayleigh_power(&mut self.rng_fading)
                     };
                     interference += self.cell_load[l] * rx[l] * h2;
-                    mean_interference += self.cell_load[l] * rx[l];
+                    if shaped {
+                        mean_interference += self.cell_load[l] * rx[l];
+                    }
                 }
             }
-            self.mean_gbs_interference_w.push(mean_interference);
-            self.forecast_demand_bps
-                .push(self.traffic.forecast_mbps(j) * 1e6);
+            if shaped {
+                self.mean_gbs_interference_w.push(mean_interference);
+                self.forecast_demand_bps
+                    .push(self.traffic.forecast_mbps(j) * 1e6);
+            }
             self.links
                 .push_user(j as u32, self.users_xy_m[j], demand[j], interference);
         }
