@@ -13,7 +13,7 @@ use crate::channel::ChannelModel;
 use crate::energy::{GbsPowerModel, UavEnergyModel};
 use crate::layout::{Layout, Xy};
 use crate::observation::View;
-use crate::radio::{Coverage, Links, coverage_fraction, covered_without};
+use crate::radio::{Coverage, Links, coverage_fraction};
 use crate::shaping::{self, Shaping};
 use crate::traffic::Traffic;
 use crate::users::{place_users, uniform_in};
@@ -461,7 +461,9 @@ impl Env {
     fn coverage_without(&mut self, i: usize, sleeping: usize) -> f64 {
         self.silent_powers_w.copy_from_slice(&self.uav_power_w);
         self.silent_powers_w[i] = 0.0;
-        let covered = covered_without(&self.links, &self.channel, &self.silent_powers_w, i);
+        let covered = self
+            .links
+            .covered_without(&self.channel, &self.silent_powers_w, i);
         coverage_fraction(covered, sleeping)
     }
 

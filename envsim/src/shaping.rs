@@ -37,7 +37,7 @@ pub struct Shaping {
     coverage: RewardCoverage,
     /// ĉ_i of the current state.
     c_hat: Vec<f64>,
-    /// ĉ_i of the next state, while a step pays the difference.
+    /// ĉ_i of the state just reached, until it becomes the current one.
     c_next: Vec<f64>,
     /// Scratch: the soft coverage per UAV of one pass, and one user's mean-channel gains.
     per_uav: Vec<f64>,
@@ -83,34 +83,39 @@ impl Shaping {
 
     /// Sets the potentials of a new episode's first state.
     pub fn start(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet) {
-        let mut c = std::mem::take(&mut self.c_hat);
-        self.estimate(ch, users, fleet, &mut c);
-        self.c_hat = c;
+        self.estimate_next(ch, users, fleet);
+        std::mem::swap(&mut self.c_hat, &mut self.c_next);
     }
 
     /// Moves to the state s' and adds γΦ_i(s') − Φ_i(s) to each `rewards[i]`.
     pub fn step(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet, rewards: &mut [f64]) {
-        let mut next = std::mem::take(&mut self.c_next);
-        self.estimate(ch, users, fleet, &mut next);
-        for ((r, b), a) in rewards.iter_mut().zip(&self.c_hat).zip(&next) {
+        self.estimate_next(ch, users, fleet);
+        for ((r, b), a) in rewards.iter_mut().zip(&self.c_hat).zip(&self.c_next) {
             *r += self.scale * (self.gamma * a - b);
         }
-        self.c_next = std::mem::replace(&mut self.c_hat, next);
+        std::mem::swap(&mut self.c_hat, &mut self.c_next);
     }
 
-    /// ĉ_i into `out`: the soft version of the coverage term agent i is trained on
-    /// (`reward.coverage`): C_i, C, or C − C_{−i}.
-    fn estimate(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet, out: &mut [f64]) {
-        let (m, g) = (self.margin, &mut self.gains);
-        expected_coverage(ch, users, fleet, m, None, g, &mut self.per_uav);
-        let total: f64 = self.per_uav.iter().sum();
-        match self.coverage {
-            RewardCoverage::Own => out.copy_from_slice(&self.per_uav),
-            RewardCoverage::Team => out.iter_mut().for_each(|c| *c = total),
+    /// ĉ_i of the state `users` and `fleet` describe into `c_next`: the soft version of the
+    /// coverage term agent i is trained on (`reward.coverage`): C_i, C, or C − C_{−i}.
+    fn estimate_next(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet) {
+        let Shaping {
+            margin,
+            coverage,
+            c_next,
+            per_uav,
+            gains,
+            ..
+        } = self;
+        expected_coverage(ch, users, fleet, *margin, None, gains, per_uav);
+        let total: f64 = per_uav.iter().sum();
+        match coverage {
+            RewardCoverage::Own => c_next.copy_from_slice(per_uav),
+            RewardCoverage::Team => c_next.iter_mut().for_each(|c| *c = total),
             RewardCoverage::Difference => {
-                for (i, c) in out.iter_mut().enumerate() {
-                    expected_coverage(ch, users, fleet, m, Some(i), g, &mut self.per_uav);
-                    *c = total - self.per_uav.iter().sum::<f64>();
+                for (i, c) in c_next.iter_mut().enumerate() {
+                    expected_coverage(ch, users, fleet, *margin, Some(i), gains, per_uav);
+                    *c = total - per_uav.iter().sum::<f64>();
                 }
             }
         }
