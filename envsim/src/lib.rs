@@ -6,6 +6,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod action;
+pub mod afterstate;
 pub mod antenna;
 pub mod baselines;
 pub mod cells;

@@ -12,6 +12,7 @@
 use anyhow::{Context, bail};
 use std::path::PathBuf;
 use uavnes_actor::ActorNets;
+use uavnes_envsim::afterstate::Afterstate;
 use uavnes_envsim::{Action, Env};
 use uavnes_learner::train::{Learner, checkpoint};
 use uavnes_shared::config::CriticInput;
@@ -51,6 +52,7 @@ fn main() -> anyhow::Result<()> {
     let mut learner = Learner::new(c.clone(), trained.run_seed, dir.clone())?;
     checkpoint::load(&dir, &mut learner)?;
     let m = &learner.maddpg;
+    let afterstate = Afterstate::from_config(&c);
     let mut nets = ActorNets::from_flat(&trained.shape, trained.map, &trained.params, 1)?;
     let gamma = c.maddpg.gamma;
     let mut env = Env::new(&c);
@@ -99,15 +101,23 @@ fn main() -> anyhow::Result<()> {
             let acts = policy(&env, &mut nets, &mut obs);
             if PROBED_STEPS.contains(&t) {
                 for i in 0..n {
-                    let mut x = obs.clone();
-                    for a in &acts {
-                        x.extend_from_slice(a);
+                    let flat: Vec<f32> = acts.iter().flatten().copied().collect();
+                    let mut x = Vec::new();
+                    match &afterstate {
+                        Some(af) => af.critic_row(&obs, &flat, &mut x),
+                        None => x.extend(obs.iter().chain(&flat)),
                     }
                     let critic = &m.critics[i].net;
                     let q = f64::from(critic.forward(&x, 1, &mut cache)[0]);
+                    // dQ/da_i: its columns, plus (with the afterstate) the moved positions'.
+                    let mut d_x = vec![0f32; x.len()];
+                    critic.backward_input(&mut cache, &[1.0], 0..x.len(), &mut d_x);
+                    let a_at = x.len() - (n - i) * ACTION_DIM;
                     let mut grad = [0f32; ACTION_DIM];
-                    let cols = ctx + i * ACTION_DIM..ctx + (i + 1) * ACTION_DIM;
-                    critic.backward_input(&mut cache, &[1.0], cols, &mut grad);
+                    grad.copy_from_slice(&d_x[a_at..a_at + ACTION_DIM]);
+                    if let Some(af) = &afterstate {
+                        af.chain(&x, &d_x, i, &mut grad);
+                    }
                     let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
                     if norm == 0.0 {
                         continue;

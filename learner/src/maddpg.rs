@@ -30,11 +30,18 @@
 //!    sum, so `actor_grad_clip` and `action_l2` keep the scale they have for one agent's loss
 //!    (Adam itself is blind to the factor; the clip is not);
 //! 6. new priority of each row: max_i |δ_i| + ε (or the mean over i, a setting).
+//!
+//! With `critic_afterstate`, every critic input is envsim's afterstate row [o_1..o_N moved by
+//! the actions | speeds and closeness | a] instead of [o | a], rebuilt wherever an action is
+//! put in (targets a', μ_i(o_i), the teacher's T), and the critics' first layers hold 0 on the
+//! raw velocities; ∂Q/∂a_i in step 4 then adds the part through the moved positions and the
+//! features (`Afterstate::chain`).
 
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
+use uavnes_envsim::afterstate::Afterstate;
 use uavnes_envsim::claim::ClaimTeacher;
 use uavnes_shared::ActorMap;
 use uavnes_shared::config::{Config, CriticInput, PartnerActions, PriorityReduce};
@@ -196,6 +203,12 @@ pub struct Maddpg {
     pub updates: u64,
     /// T of the λ_T term (Some when o_i carries the claim).
     teacher: Option<ClaimTeacher>,
+    /// The critics' afterstate map (`critic_afterstate`), applied wherever an action enters
+    /// a critic's input.
+    afterstate: Option<Afterstate>,
+    /// The critics' input columns held out of their first layer (the afterstate's raw
+    /// velocities); empty without it.
+    hidden_velocities: Vec<usize>,
     /// Seeds the target smoothing noise of update u as mix64(seed ^ u), so a resumed run
     /// draws what an uninterrupted one would. Drawn only when σ̃ > 0.
     target_noise_seed: u64,
@@ -225,6 +238,10 @@ struct Buffers {
     y: Vec<f32>,
     d_q: Vec<f32>,
     d_a: Vec<f32>,
+    /// dQ/dx over a critic's whole input (with the afterstate, whose positions carry a too).
+    d_x: Vec<f32>,
+    /// Target actions with TD3's smoothing noise.
+    a_noisy: Vec<f32>,
     td_abs: Vec<Vec<f32>>,
     grad: Vec<f32>,
     /// ∂J/∂θ of each actor network, summed over the agents acting with it.
@@ -238,6 +255,26 @@ impl Maddpg {
         let d = layout.dims;
         let hyper = Hyper::from_config(c);
         let actor_map = ActorMap::from_config(c);
+        let afterstate = Afterstate::from_config(c);
+        let critic_in =
+            afterstate.map_or(d.critic_input(c.maddpg.critic_input), |af| af.input_len());
+        let hidden_velocities: Vec<usize> = afterstate
+            .iter()
+            .flat_map(Afterstate::velocity_columns)
+            .collect();
+        // A critic with the afterstate never reads the raw velocities: their first-layer
+        // weights start at 0 and their gradients are masked (`fit_critic`).
+        let new_critic = |rng: &mut _| {
+            let mut q = Mlp::with_head_init(
+                critic_shape(c, critic_in),
+                HeadInit::Uniform(HEAD_INIT),
+                rng,
+            );
+            let mut params = q.params().to_vec();
+            zero_input_columns(&mut params, &q, &hidden_velocities);
+            q.params_mut().copy_from_slice(&params);
+            TrainedNet::new(q, hyper.critic_lr)
+        };
         let (mut actors, mut critics) = (Vec::new(), Vec::new());
         // Agent after agent, actor (when it is a new network) then critic: one draw order
         // from `rng` whether or not the actor is shared.
@@ -249,25 +286,11 @@ impl Maddpg {
                     Mlp::with_head_init(actor_shape(c, d.obs), HeadInit::Uniform(HEAD_INIT), rng);
                 actors.push(TrainedNet::new(actor, hyper.actor_lr));
             }
-            let critic = Mlp::with_head_init(
-                critic_shape(c, d.critic_input(c.maddpg.critic_input)),
-                HeadInit::Uniform(HEAD_INIT),
-                rng,
-            );
-            critics.push(TrainedNet::new(critic, hyper.critic_lr));
+            critics.push(new_critic(rng));
         }
         // Drawn after the networks above, so the default init does not move.
         let critics2 = if c.maddpg.twin_critics {
-            (0..d.n_uavs)
-                .map(|_| {
-                    let q = Mlp::with_head_init(
-                        critic_shape(c, d.critic_input(c.maddpg.critic_input)),
-                        HeadInit::Uniform(HEAD_INIT),
-                        rng,
-                    );
-                    TrainedNet::new(q, hyper.critic_lr)
-                })
-                .collect()
+            (0..d.n_uavs).map(|_| new_critic(rng)).collect()
         } else {
             Vec::new()
         };
@@ -285,6 +308,8 @@ impl Maddpg {
             critics2,
             updates: 0,
             teacher: ClaimTeacher::from_config(c),
+            afterstate,
+            hidden_velocities,
             target_noise_seed,
             buf: Buffers::default(),
         }
@@ -342,8 +367,12 @@ impl Maddpg {
                 row_len: l.len,
             });
         }
-        let xw = d.critic_input(self.hyper.critic_input);
-        let a_at = d.critic_context(self.hyper.critic_input);
+        // x = [s | a], or with the afterstate [moved o | features | a].
+        let ctx_w = d.critic_context(self.hyper.critic_input);
+        let (xw, a_at) = match &self.afterstate {
+            Some(af) => (af.input_len(), af.actions_at()),
+            None => (d.critic_input(self.hyper.critic_input), ctx_w),
+        };
         let (ctx, next_ctx) = match self.hyper.critic_input {
             CriticInput::GlobalState => (l.state.clone(), l.next_state.clone()),
             CriticInput::JointObservations => (l.obs.clone(), l.next_obs.clone()),
@@ -363,12 +392,23 @@ impl Maddpg {
             buf.rewards[i].resize(b, 0.0);
             buf.td_abs[i].resize(b, 0.0);
         }
-        // Gather the columns of the batch: x = [s | a], next states and observations, rewards.
+        // Gather the columns of the batch: x, next states and observations, rewards.
         for (r, row) in batch.rows.chunks_exact(l.len).enumerate() {
             let x = &mut buf.x[r * xw..(r + 1) * xw];
-            x[..a_at].copy_from_slice(&row[ctx.clone()]);
+            x[..ctx_w].copy_from_slice(&row[ctx.clone()]);
             x[a_at..].copy_from_slice(&row[l.action.clone()]);
-            buf.x_next[r * xw..r * xw + a_at].copy_from_slice(&row[next_ctx.clone()]);
+            if let Some(af) = &self.afterstate {
+                let (ctx, actions) = x.split_at_mut(a_at);
+                let (ctx, features) = ctx.split_at_mut(ctx_w);
+                for (j, a) in actions.chunks_exact(ACTION_DIM).enumerate() {
+                    af.act(ctx, j, &[0.0; ACTION_DIM], a);
+                }
+                af.features(ctx, actions, features);
+            }
+            let x_next = &mut buf.x_next[r * xw..(r + 1) * xw];
+            x_next[..ctx_w].copy_from_slice(&row[next_ctx.clone()]);
+            // o' is the afterstate of zero actions, from which put_actions moves to a'.
+            x_next[a_at..].fill(0.0);
             for i in 0..n {
                 buf.obs[i][r * d.obs..(r + 1) * d.obs].copy_from_slice(&row[l.agent_obs(i)]);
                 buf.next_obs[i][r * d.obs..(r + 1) * d.obs]
@@ -386,17 +426,19 @@ impl Maddpg {
                 b,
                 &mut buf.actor_cache,
             );
-            let at = a_at + j * ACTION_DIM;
-            put_actions(&mut buf.x_next, xw, at, a_next);
-            if let Some(rng) = smoothing.as_mut() {
-                let (sigma, c) = (self.hyper.target_noise, self.hyper.target_noise_clip);
-                for row in buf.x_next.chunks_exact_mut(xw) {
-                    for a in &mut row[at..at + ACTION_DIM] {
+            let a_next = match smoothing.as_mut() {
+                Some(rng) => {
+                    let (sigma, c) = (self.hyper.target_noise, self.hyper.target_noise_clip);
+                    buf.a_noisy.clear();
+                    buf.a_noisy.extend(a_next.iter().map(|a| {
                         let e: f32 = StandardNormal.sample(rng);
-                        *a = (*a + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0);
-                    }
+                        (*a + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0)
+                    }));
+                    &buf.a_noisy[..]
                 }
-            }
+                None => a_next,
+            };
+            put_actions(self.afterstate.as_ref(), &mut buf.x_next, a_at, j, a_next);
         }
         let actor_turn = self.updates.is_multiple_of(self.hyper.policy_delay);
         if self.hyper.partner_actions == PartnerActions::Current {
@@ -408,7 +450,7 @@ impl Maddpg {
                     b,
                     &mut buf.actor_cache,
                 );
-                put_actions(&mut buf.x_current, xw, a_at + j * ACTION_DIM, a);
+                put_actions(self.afterstate.as_ref(), &mut buf.x_current, a_at, j, a);
             }
         }
         buf.actor_grads.resize_with(self.actors.len(), Vec::new);
@@ -418,6 +460,7 @@ impl Maddpg {
         }
         let mut stats = UpdateStats::default();
         let update = self.updates;
+        let af = self.afterstate.as_ref();
         for (i, critic) in self.critics.iter_mut().enumerate() {
             // 2. y_i = r_i + γ Q'_i(s', a') (twin: γ min(Q'_i¹, Q'_i²)); Q_i² learns it here.
             let q_next = critic.target.forward(&buf.x_next, b, &mut buf.critic_cache);
@@ -440,7 +483,7 @@ impl Maddpg {
                 );
                 buf.x_target_pi.clear();
                 buf.x_target_pi.extend_from_slice(&buf.x);
-                put_actions(&mut buf.x_target_pi, xw, a_at + i * ACTION_DIM, a_target);
+                put_actions(af, &mut buf.x_target_pi, a_at, i, a_target);
                 buf.q_target_pi.clear();
                 buf.q_target_pi.extend_from_slice(critic.target.forward(
                     &buf.x_target_pi,
@@ -461,6 +504,7 @@ impl Maddpg {
                     clip,
                     &mut buf.critic_cache,
                     (&mut buf.d_q, &mut buf.grad, &mut buf.td_abs[i]),
+                    &self.hidden_velocities,
                 );
                 if fit.is_none() {
                     return Err(UpdateError::NonFinite {
@@ -476,6 +520,7 @@ impl Maddpg {
                 clip,
                 &mut buf.critic_cache,
                 (&mut buf.d_q, &mut buf.grad, &mut buf.td_abs[i]),
+                &self.hidden_velocities,
             ) else {
                 return Err(UpdateError::NonFinite {
                     what: "critic loss",
@@ -510,7 +555,7 @@ impl Maddpg {
                 for o in buf.obs[i].chunks_exact(d.obs) {
                     buf.a_teacher.extend_from_slice(&t.action(o));
                 }
-                put_actions(&mut buf.x_pi, xw, a_cols.start, &buf.a_teacher);
+                put_actions(af, &mut buf.x_pi, a_at, i, &buf.a_teacher);
                 buf.q_teacher.clear();
                 buf.q_teacher.extend_from_slice(critic.net.forward(
                     &buf.x_pi,
@@ -518,7 +563,7 @@ impl Maddpg {
                     &mut buf.critic_cache,
                 ));
             }
-            put_actions(&mut buf.x_pi, xw, a_cols.start, &buf.a_new);
+            put_actions(af, &mut buf.x_pi, a_at, i, &buf.a_new);
             let q_pi = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
             if teacher.is_some() {
@@ -537,9 +582,27 @@ impl Maddpg {
             buf.d_q.clear();
             buf.d_q.resize(b, -1.0 / b as f32);
             buf.d_a.resize(b * ACTION_DIM, 0.0);
-            critic
-                .net
-                .backward_input(&mut buf.critic_cache, &buf.d_q, a_cols, &mut buf.d_a);
+            match af {
+                None => critic.net.backward_input(
+                    &mut buf.critic_cache,
+                    &buf.d_q,
+                    a_cols.clone(),
+                    &mut buf.d_a,
+                ),
+                Some(af) => {
+                    // dQ/da_i = ∂Q/∂a_i (the power column) + the part through the moved
+                    // observation and the features.
+                    buf.d_x.resize(b * xw, 0.0);
+                    critic
+                        .net
+                        .backward_input(&mut buf.critic_cache, &buf.d_q, 0..xw, &mut buf.d_x);
+                    let rows = buf.x_pi.chunks_exact(xw).zip(buf.d_x.chunks_exact(xw));
+                    for ((x, g), d_a) in rows.zip(buf.d_a.chunks_exact_mut(ACTION_DIM)) {
+                        d_a.copy_from_slice(&g[a_cols.clone()]);
+                        af.chain(x, g, i, d_a);
+                    }
+                }
+            }
             // + λ·(1/B)Σ‖a_i‖²: d/da = 2λa/B.
             if self.hyper.action_l2 > 0.0 {
                 let k = 2.0 * self.hyper.action_l2 / b as f32;
@@ -592,14 +655,42 @@ impl Maddpg {
     }
 }
 
-/// Writes B actions (B × 3, row-major) into columns `at..at + 3` of the B rows of `x`, each
-/// `width` long: a_j's place in a critic input.
-fn put_actions(x: &mut [f32], width: usize, at: usize, actions: &[f32]) {
+/// Writes B actions of agent `j` (B × 3, row-major) into its columns of the B critic inputs in
+/// `x`, whose actions start at column `a_at`; with the afterstate, moves agent j in each row's
+/// observations from the old action's afterstate to the new one's, and rewrites the features.
+fn put_actions(af: Option<&Afterstate>, x: &mut [f32], a_at: usize, j: usize, actions: &[f32]) {
+    let b = actions.len() / ACTION_DIM;
+    if b == 0 {
+        return;
+    }
+    let at = a_at + j * ACTION_DIM;
     for (row, a) in x
-        .chunks_exact_mut(width)
+        .chunks_exact_mut(x.len() / b)
         .zip(actions.chunks_exact(ACTION_DIM))
     {
-        row[at..at + ACTION_DIM].copy_from_slice(a);
+        let (ctx, row_actions) = row.split_at_mut(a_at);
+        let old = &mut row_actions[at - a_at..at - a_at + ACTION_DIM];
+        match af {
+            Some(af) => {
+                let (ctx, features) = ctx.split_at_mut(af.context_len());
+                af.act(ctx, j, old, a);
+                old.copy_from_slice(a);
+                af.features(ctx, row_actions, features);
+            }
+            None => old.copy_from_slice(a),
+        }
+    }
+}
+
+/// Zeroes the first-layer weights (or their gradients: `v` has the parameters' layout, W_1
+/// first, n_out × n_in row-major) on the input columns `cols`, so the network does not read
+/// them. Zero weights with zero gradients stay zero under Adam and Polyak averaging.
+fn zero_input_columns(v: &mut [f32], net: &Mlp, cols: &[usize]) {
+    let (n_in, n_out) = (net.n_in(), net.layer(0).1.len());
+    for row in v[..n_out * n_in].chunks_exact_mut(n_in) {
+        for &c in cols {
+            row[c] = 0.0;
+        }
     }
 }
 
@@ -613,6 +704,7 @@ fn fit_critic(
     clip: f32,
     cache: &mut Cache,
     (d_q, grad, td_abs): (&mut Vec<f32>, &mut Vec<f32>, &mut [f32]),
+    hidden_columns: &[usize],
 ) -> Option<(f32, f32)> {
     let b = y.len();
     let q = critic.net.forward(x, b, cache);
@@ -631,6 +723,7 @@ fn fit_critic(
     grad.clear();
     grad.resize(critic.net.n_params(), 0.0);
     critic.net.backward(cache, d_q, grad, None);
+    zero_input_columns(grad, &critic.net, hidden_columns);
     critic.step(grad, clip);
     Some((loss, q_sum / b as f32))
 }
@@ -640,6 +733,7 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use uavnes_shared::config::ConfigBuilder;
+    use uavnes_shared::nn::Scratch;
 
     fn small(action_l2: f64, share_actor: bool) -> Config {
         ConfigBuilder::new()
@@ -782,6 +876,55 @@ mod tests {
         assert_eq!(nets, n);
         assert!(before[1..].iter().all(|a| *a != before[0]), "{before:?}");
         assert!(after[1..].iter().all(|a| *a != after[0]), "{after:?}");
+    }
+
+    /// With the afterstate, on rows that pay −x'_0 (UAV 0's x after its move, as the critics
+    /// read it) the actor learns to fly towards −x, although no critic weighs the raw velocity:
+    /// the heading's worth reaches μ_0 through the moved position only.
+    #[test]
+    fn with_the_afterstate_the_actor_heads_where_the_moved_position_pays() {
+        let mut c = small(0.0, false);
+        c.maddpg.critic_afterstate = true;
+        c.maddpg.twin_critics = true;
+        c.maddpg.target_noise = 0.1;
+        let af = Afterstate::from_config(&c).unwrap();
+        let move_per_unit = c.uav.v_max_mps * c.episode.dt_s
+            / uavnes_envsim::layout::Layout::new(&c.layout).half_width_m;
+        let l = RowLayout::from_config(&c);
+        let mut rng = StreamRng::seed_from_u64(11);
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng);
+        let o = vec![0.1f32; l.dims.obs];
+        let x_of = |m: &Maddpg| {
+            let net = &m.actors[0].net;
+            let mut a = [0f32; 3];
+            net.forward_one(&o, &mut Scratch::new(net.shape()), &mut a);
+            a[0]
+        };
+        let before = x_of(&m);
+        let mut priorities = Vec::new();
+        for _ in 0..1500 {
+            let batch = random_batch(&l, &mut rng, 64, |row| {
+                let x = row[l.agent_obs(0).start];
+                let a_x = row[l.action.start];
+                -(x + a_x * move_per_unit as f32) * 10.0
+            });
+            m.update(&batch, &mut priorities).unwrap();
+        }
+        let after = x_of(&m);
+        assert!(
+            after < -0.5 && after < before - 0.5,
+            "a_x {before} → {after}"
+        );
+        // No critic, twin or target reads the raw velocities.
+        let columns: Vec<usize> = af.velocity_columns().collect();
+        for q in m.critics.iter().chain(&m.critics2) {
+            for net in [&q.net, &q.target] {
+                let (w, _) = net.layer(0);
+                for row in w.chunks_exact(net.n_in()) {
+                    assert!(columns.iter().all(|&c| row[c] == 0.0));
+                }
+            }
+        }
     }
 
     #[test]

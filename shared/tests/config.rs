@@ -45,6 +45,21 @@ fn every_invalid_field_gives_its_own_error() {
         ["reward.shaping"]
     );
     assert!(ConfigBuilder::new().set("maddpg.gamma=1").build().is_ok());
+    // The afterstate moves UAVs within joint observations whose offsets are linear in a.
+    assert_eq!(
+        invalid_fields(&[
+            "maddpg.critic_afterstate=true",
+            "maddpg.critic_input=\"global_state\""
+        ]),
+        ["maddpg.critic_afterstate"]
+    );
+    assert_eq!(
+        invalid_fields(&[
+            "maddpg.critic_afterstate=true",
+            "observation.offset_scale_m=50"
+        ]),
+        ["maddpg.critic_afterstate"]
+    );
     // Several bad fields: one error each, in field order.
     assert_eq!(
         invalid_fields(&["uav.p_max_w=-1", "users.count=0", "replay.alpha=2.0"]),
@@ -171,6 +186,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "twin_critics",
         "shaping",
         "shaping_margin",
+        "critic_afterstate",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -191,6 +207,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["maddpg.twin_critics=true"],
         &["reward.shaping=1"],
         &["reward.shaping_margin=0.3"],
+        &["maddpg.critic_afterstate=true"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

@@ -388,6 +388,12 @@ pub struct Maddpg {
         skip_serializing_if = "is_default_action_repeat"
     )]
     pub action_repeat: u32,
+    /// Critics read the joint observation as the joint action leaves it (envsim's
+    /// `afterstate`): each UAV's position moved by v_i Δt, its offsets to what it observes
+    /// shifted back, its power the new one; the actions stay in the input too. Needs joint
+    /// observations and linear offsets. false: MADDPG's (o, a).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub critic_afterstate: bool,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,

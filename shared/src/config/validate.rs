@@ -1,6 +1,6 @@
 //! One error per bad field, so a user fixes a config in one go.
 
-use super::{Config, LrSchedule, OnFull, TrafficKind};
+use super::{Config, CriticInput, LrSchedule, OnFull, TrafficKind};
 
 /// Most UAVs an observation, a wire header and the per-UAV statistics are laid out for.
 pub const MAX_UAVS: u32 = 16;
@@ -326,6 +326,18 @@ impl Config {
                     "must divide episode.steps ({}): every held decision ends inside its episode",
                     self.episode.steps
                 ),
+            );
+        }
+        if m.critic_afterstate && m.critic_input != CriticInput::JointObservations {
+            c.inconsistent(
+                "maddpg.critic_afterstate",
+                "moves the UAVs within the joint observations: set maddpg.critic_input = \"joint_observations\"".into(),
+            );
+        }
+        if m.critic_afterstate && self.observation.offset_scale_m > 0.0 {
+            c.inconsistent(
+                "maddpg.critic_afterstate",
+                "needs offsets linear in the move: set observation.offset_scale_m = 0".into(),
             );
         }
         if m.teacher_weight > 0.0 && !self.observation.claim {
