@@ -60,6 +60,10 @@ fn every_invalid_field_gives_its_own_error() {
         ]),
         ["maddpg.critic_afterstate"]
     );
+    assert_eq!(
+        invalid_fields(&["maddpg.critic_afterstate=true", "reward.shaping=1"]),
+        ["maddpg.critic_afterstate"]
+    );
     // Several bad fields: one error each, in field order.
     assert_eq!(
         invalid_fields(&["uav.p_max_w=-1", "users.count=0", "replay.alpha=2.0"]),

@@ -391,7 +391,8 @@ pub struct Maddpg {
     /// Critics read the joint observation as the joint action leaves it (envsim's
     /// `afterstate`): each UAV's position moved by v_i Δt, its offsets to what it observes
     /// shifted back, its power the new one; the actions stay in the input too. Needs joint
-    /// observations and linear offsets. false: MADDPG's (o, a).
+    /// observations and linear offsets, and no reward shaping (its −Φ(s) reads the positions
+    /// before the move). false: MADDPG's (o, a).
     #[serde(default, skip_serializing_if = "is_default")]
     pub critic_afterstate: bool,
     pub priority: PriorityReduce,

@@ -334,6 +334,12 @@ impl Config {
                 "moves the UAVs within the joint observations: set maddpg.critic_input = \"joint_observations\"".into(),
             );
         }
+        if m.critic_afterstate && self.reward.shaping > 0.0 {
+            c.inconsistent(
+                "maddpg.critic_afterstate",
+                "cannot learn reward.shaping > 0: the shaped reward's −Φ(s) reads the positions before the move, which the afterstate hides".into(),
+            );
+        }
         if m.critic_afterstate && self.observation.offset_scale_m > 0.0 {
             c.inconsistent(
                 "maddpg.critic_afterstate",
