@@ -213,7 +213,13 @@ impl Afterstate {
         out.extend_from_slice(obs);
         out.resize(self.actions_at(), 0.0);
         out.extend_from_slice(actions);
-        let (ctx, rest) = out.split_at_mut(self.context_len());
+        self.fill(out);
+    }
+
+    /// Turns `row`, holding the raw joint observation in front and the joint action at the
+    /// end, into its critic input row, in place.
+    pub fn fill(&self, row: &mut [f32]) {
+        let (ctx, rest) = row.split_at_mut(self.context_len());
         let (features, actions) = rest.split_at_mut(self.features_len());
         for (j, a) in actions.chunks_exact(ACTION_DIM).enumerate() {
             self.act(ctx, j, &[0.0; ACTION_DIM], a);

@@ -10,20 +10,17 @@
 //! `cargo run --release -p uavnes-learner --example claim_probe RUN_DIR [EPISODES]`
 //! (default 10).
 
-use anyhow::{Context, bail};
-use std::path::PathBuf;
-use uavnes_actor::ActorNets;
-use uavnes_envsim::afterstate::Afterstate;
-use uavnes_envsim::{Action, Env};
-use uavnes_learner::train::{Learner, checkpoint};
-use uavnes_shared::config::CriticInput;
-use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Cache, Mlp};
+mod probe;
 
-/// Steps each branch runs after the probed step.
-const HORIZON: u32 = 60;
-/// The probed steps of each episode.
-const PROBED_STEPS: [u32; 4] = [5, 20, 35, 50];
+use anyhow::{Context, bail};
+use probe::{PROBED_STEPS, TrainedRun, policy, rollout, step};
+use std::path::PathBuf;
+use uavnes_envsim::Env;
+use uavnes_envsim::layout::Layout;
+use uavnes_envsim::observation::OffsetCode;
+use uavnes_shared::dims::PER_CLAIM;
+use uavnes_shared::nn::Cache;
+
 /// Targets nearer than this are reached: no direction to probe.
 const MIN_DISTANCE_M: f64 = 30.0;
 
@@ -37,75 +34,29 @@ fn main() -> anyhow::Result<()> {
         .next()
         .map_or(Ok(10), |s| s.parse())
         .context("EPISODES")?;
-    let trained = checkpoint::load_actors(&dir)?;
-    let c = trained.config.clone();
-    if !c.observation.claim || c.maddpg.critic_input != CriticInput::JointObservations {
-        bail!("claim_probe needs a run with observation.claim and joint-observation critics");
+    let mut run = TrainedRun::load(&dir, "claim_probe")?;
+    let c = run.config.clone();
+    if !c.observation.claim {
+        bail!("claim_probe needs a run with observation.claim: o_i must carry the target");
     }
-    if c.maddpg.action_repeat != 1 {
-        bail!("claim_probe moves one step's action; this run holds decisions");
-    }
-    let mut learner = Learner::new(c.clone(), trained.run_seed, dir.clone())?;
-    checkpoint::load(&dir, &mut learner)?;
-    let critics: Vec<&Mlp> = learner.maddpg.critics.iter().map(|q| &q.net).collect();
-    let afterstate = Afterstate::from_config(&c);
-    let mut nets = ActorNets::from_flat(&trained.shape, trained.map, &trained.params, 1)?;
     let mut env = Env::new(&c);
     let d = env.dims;
-    let n = d.n_uavs;
-    let half_width_m = uavnes_envsim::layout::Layout::new(&c.layout).half_width_m;
-    let offset_code = uavnes_envsim::observation::OffsetCode {
-        half_width_m,
+    // The claim ends o_i (`observation::View::observation`).
+    let offset_code = OffsetCode {
+        half_width_m: Layout::new(&c.layout).half_width_m,
         offset_scale_m: c.observation.offset_scale_m,
     };
     let mut cache = Cache::new();
-    let critic_row = |obs: &[f32], acts: &[[f32; 3]]| -> Vec<f32> {
-        let flat: Vec<f32> = acts.iter().flatten().copied().collect();
-        let mut x = Vec::new();
-        match &afterstate {
-            Some(af) => af.critic_row(obs, &flat, &mut x),
-            None => x.extend(obs.iter().chain(&flat)),
-        }
-        x
-    };
-    let policy = |env: &Env, nets: &mut ActorNets, obs: &mut [f32]| -> Vec<[f32; 3]> {
-        env.observations(obs);
-        (0..n)
-            .map(|i| {
-                let mut a = [0f32; 3];
-                nets.act(i, &obs[i * d.obs..(i + 1) * d.obs], &mut a);
-                a
-            })
-            .collect()
-    };
-    let rollout = |mut env: Env, first: &[[f32; 3]], i: usize, nets: &mut ActorNets| -> f64 {
-        let mut o = vec![0f32; n * d.obs];
-        let (mut g, mut discount) = (0.0, 1.0);
-        let mut acts = first.to_vec();
-        for _ in 0..HORIZON {
-            let actions: Vec<Action> = acts.iter().map(|a| env.limits.from_tanh(*a)).collect();
-            let done = env.step(&actions).done;
-            g += discount * env.rewards()[i];
-            discount *= c.maddpg.gamma;
-            if done {
-                break;
-            }
-            acts = policy(&env, nets, &mut o);
-        }
-        g
-    };
-
-    let mut obs = vec![0f32; n * d.obs];
+    let mut obs = vec![0f32; d.n_uavs * d.obs];
     let (mut q_diff, mut g_diff) = (Vec::new(), Vec::new());
     let (mut heading_cos, mut gradient_cos) = (0.0f64, 0.0f64);
     for e in 0..episodes {
         env.reset(1_000_000 + e);
         loop {
-            let acts = policy(&env, &mut nets, &mut obs);
+            let acts = policy(&env, &mut run.nets, &mut obs);
             if PROBED_STEPS.contains(&env.t()) {
-                for i in 0..n {
-                    let o = &obs[i * d.obs..(i + 1) * d.obs];
-                    let claim = &o[d.obs - 3..];
+                for i in 0..d.n_uavs {
+                    let claim = &obs[(i + 1) * d.obs - PER_CLAIM..(i + 1) * d.obs];
                     let offset_m = offset_code.decode((f64::from(claim[0]), f64::from(claim[1])));
                     let distance_m = offset_m[0].hypot(offset_m[1]);
                     if claim[2] == 0.0 || distance_m < MIN_DISTANCE_M {
@@ -115,37 +66,30 @@ fn main() -> anyhow::Result<()> {
                         (offset_m[0] / distance_m) as f32,
                         (offset_m[1] / distance_m) as f32,
                     ];
-                    let step = |sign: f32| {
+                    let step_to = |sign: f32| {
                         let mut b = acts.clone();
                         b[i][0] = sign * unit[0];
                         b[i][1] = sign * unit[1];
                         b
                     };
+                    let (towards, away) = (step_to(1.0), step_to(-1.0));
                     let q = |a: &[[f32; 3]], cache: &mut Cache| {
-                        f64::from(critics[i].forward(&critic_row(&obs, a), 1, cache)[0])
+                        f64::from(run.q_and_gradient(i, &run.critic_row(&obs, a), cache).0)
                     };
-                    q_diff.push(q(&step(1.0), &mut cache) - q(&step(-1.0), &mut cache));
+                    q_diff.push(q(&towards, &mut cache) - q(&away, &mut cache));
+                    let gamma = c.maddpg.gamma;
                     g_diff.push(
-                        rollout(env.clone(), &step(1.0), i, &mut nets)
-                            - rollout(env.clone(), &step(-1.0), i, &mut nets),
+                        rollout(env.clone(), &towards, i, &mut run.nets, gamma)
+                            - rollout(env.clone(), &away, i, &mut run.nets, gamma),
                     );
                     // The actor's heading and the critic's dQ/da_i (x, y) against the target.
                     let a = acts[i];
-                    heading_cos += f64::from(cos(&[a[0], a[1]], &unit));
-                    let x = critic_row(&obs, &acts);
-                    critics[i].forward(&x, 1, &mut cache);
-                    let mut g = vec![0f32; x.len()];
-                    critics[i].backward_input(&mut cache, &[1.0], 0..x.len(), &mut g);
-                    let a_at = x.len() - n * ACTION_DIM + i * ACTION_DIM;
-                    let mut d_a = [g[a_at], g[a_at + 1], g[a_at + 2]];
-                    if let Some(af) = &afterstate {
-                        af.chain(&x, &g, i, &mut d_a);
-                    }
-                    gradient_cos += f64::from(cos(&[d_a[0], d_a[1]], &unit));
+                    heading_cos += f64::from(cos([a[0], a[1]], unit));
+                    let (_, grad) = run.q_and_gradient(i, &run.critic_row(&obs, &acts), &mut cache);
+                    gradient_cos += f64::from(cos([grad[0], grad[1]], unit));
                 }
             }
-            let actions: Vec<Action> = acts.iter().map(|a| env.limits.from_tanh(*a)).collect();
-            if env.step(&actions).done {
+            if step(&mut env, &acts) {
                 break;
             }
         }
@@ -168,7 +112,7 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-fn cos(a: &[f32; 2], b: &[f32; 2]) -> f32 {
+fn cos(a: [f32; 2], b: [f32; 2]) -> f32 {
     let norm = a[0].hypot(a[1]) * b[0].hypot(b[1]);
     if norm > 0.0 {
         (a[0] * b[0] + a[1] * b[1]) / norm

@@ -9,20 +9,14 @@
 //! `cargo run --release -p uavnes-learner --example critic_probe RUN_DIR [EPISODES [DELTA]]`
 //! (defaults 10 and 0.3; the critics must read the joint observations, the default).
 
-use anyhow::{Context, bail};
+mod probe;
+
+use anyhow::Context;
+use probe::{HORIZON, PROBED_STEPS, TrainedRun, policy, rollout, step};
 use std::path::PathBuf;
-use uavnes_actor::ActorNets;
-use uavnes_envsim::afterstate::Afterstate;
-use uavnes_envsim::{Action, Env};
-use uavnes_learner::train::{Learner, checkpoint};
-use uavnes_shared::config::CriticInput;
+use uavnes_envsim::Env;
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::Cache;
-
-/// Steps each branch runs after the probed step (γ^60 = 0.05 at γ = 0.95).
-const HORIZON: u32 = 60;
-/// The probed steps of each episode.
-const PROBED_STEPS: [u32; 4] = [5, 20, 35, 50];
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
@@ -38,86 +32,24 @@ fn main() -> anyhow::Result<()> {
         .next()
         .map_or(Ok(0.3), |s| s.parse())
         .context("DELTA")?;
-    let trained = checkpoint::load_actors(&dir)?;
-    let c = trained.config.clone();
-    if c.maddpg.critic_input != CriticInput::JointObservations {
-        bail!("critic_probe reads critics of the joint observations");
-    }
-    if c.maddpg.action_repeat != 1 {
-        bail!(
-            "critic_probe moves one step's action; this run holds decisions for maddpg.action_repeat = {} steps",
-            c.maddpg.action_repeat
-        );
-    }
-    let mut learner = Learner::new(c.clone(), trained.run_seed, dir.clone())?;
-    checkpoint::load(&dir, &mut learner)?;
-    let m = &learner.maddpg;
-    let afterstate = Afterstate::from_config(&c);
-    let mut nets = ActorNets::from_flat(&trained.shape, trained.map, &trained.params, 1)?;
-    let gamma = c.maddpg.gamma;
-    let mut env = Env::new(&c);
+    let mut run = TrainedRun::load(&dir, "critic_probe")?;
+    let gamma = run.config.maddpg.gamma;
+    let mut env = Env::new(&run.config);
     let d = env.dims;
-    let n = d.n_uavs;
-    let ctx = n * d.obs;
-    let mut obs = vec![0f32; ctx];
+    let mut obs = vec![0f32; d.n_uavs * d.obs];
     let mut cache = Cache::new();
     let (mut along_wins, mut probes) = (0u32, 0u32);
     let (mut gain_along, mut gain_against) = (0.0f64, 0.0f64);
     let (mut q_err, mut q_mean, mut g_mean) = (0.0f64, 0.0f64, 0.0f64);
 
-    let policy = |env: &Env, nets: &mut ActorNets, obs: &mut [f32]| -> Vec<[f32; 3]> {
-        env.observations(obs);
-        (0..n)
-            .map(|i| {
-                let mut a = [0f32; 3];
-                nets.act(i, &obs[i * d.obs..(i + 1) * d.obs], &mut a);
-                a
-            })
-            .collect()
-    };
-    // The discounted return of agent i from `env` on: first `first`, then the actors.
-    let rollout = |mut env: Env, first: &[[f32; 3]], i: usize, nets: &mut ActorNets| -> f64 {
-        let mut o = vec![0f32; ctx];
-        let mut g = 0.0;
-        let mut discount = 1.0;
-        let mut acts: Vec<[f32; 3]> = first.to_vec();
-        for _ in 0..HORIZON {
-            let actions: Vec<Action> = acts.iter().map(|a| env.limits.from_tanh(*a)).collect();
-            let done = env.step(&actions).done;
-            g += discount * env.rewards()[i];
-            discount *= gamma;
-            if done {
-                break;
-            }
-            acts = policy(&env, nets, &mut o);
-        }
-        g
-    };
-
     for e in 0..episodes {
         env.reset(1_000_000 + e);
         loop {
-            let t = env.t();
-            let acts = policy(&env, &mut nets, &mut obs);
-            if PROBED_STEPS.contains(&t) {
-                for i in 0..n {
-                    let flat: Vec<f32> = acts.iter().flatten().copied().collect();
-                    let mut x = Vec::new();
-                    match &afterstate {
-                        Some(af) => af.critic_row(&obs, &flat, &mut x),
-                        None => x.extend(obs.iter().chain(&flat)),
-                    }
-                    let critic = &m.critics[i].net;
-                    let q = f64::from(critic.forward(&x, 1, &mut cache)[0]);
-                    // dQ/da_i: its columns, plus (with the afterstate) the moved positions'.
-                    let mut d_x = vec![0f32; x.len()];
-                    critic.backward_input(&mut cache, &[1.0], 0..x.len(), &mut d_x);
-                    let a_at = x.len() - (n - i) * ACTION_DIM;
-                    let mut grad = [0f32; ACTION_DIM];
-                    grad.copy_from_slice(&d_x[a_at..a_at + ACTION_DIM]);
-                    if let Some(af) = &afterstate {
-                        af.chain(&x, &d_x, i, &mut grad);
-                    }
+            let acts = policy(&env, &mut run.nets, &mut obs);
+            if PROBED_STEPS.contains(&env.t()) {
+                for i in 0..d.n_uavs {
+                    let x = run.critic_row(&obs, &acts);
+                    let (q, grad) = run.q_and_gradient(i, &x, &mut cache);
                     let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
                     if norm == 0.0 {
                         continue;
@@ -129,20 +61,19 @@ fn main() -> anyhow::Result<()> {
                         }
                         b
                     };
-                    let base = rollout(env.clone(), &acts, i, &mut nets);
-                    let along = rollout(env.clone(), &moved(1.0), i, &mut nets);
-                    let against = rollout(env.clone(), &moved(-1.0), i, &mut nets);
+                    let base = rollout(env.clone(), &acts, i, &mut run.nets, gamma);
+                    let along = rollout(env.clone(), &moved(1.0), i, &mut run.nets, gamma);
+                    let against = rollout(env.clone(), &moved(-1.0), i, &mut run.nets, gamma);
                     probes += 1;
                     along_wins += u32::from(along > against);
                     gain_along += along - base;
                     gain_against += against - base;
-                    q_err += (q - base).abs();
-                    q_mean += q;
+                    q_err += (f64::from(q) - base).abs();
+                    q_mean += f64::from(q);
                     g_mean += base;
                 }
             }
-            let actions: Vec<Action> = acts.iter().map(|a| env.limits.from_tanh(*a)).collect();
-            if env.step(&actions).done {
+            if step(&mut env, &acts) {
                 break;
             }
         }

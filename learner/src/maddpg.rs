@@ -270,9 +270,8 @@ impl Maddpg {
                 HeadInit::Uniform(HEAD_INIT),
                 rng,
             );
-            let mut params = q.params().to_vec();
-            zero_input_columns(&mut params, &q, &hidden_velocities);
-            q.params_mut().copy_from_slice(&params);
+            let (n_in, n_hidden) = (q.n_in(), q.layer(0).1.len());
+            zero_input_columns(q.params_mut(), n_in, n_hidden, &hidden_velocities);
             TrainedNet::new(q, hyper.critic_lr)
         };
         let (mut actors, mut critics) = (Vec::new(), Vec::new());
@@ -398,12 +397,7 @@ impl Maddpg {
             x[..ctx_w].copy_from_slice(&row[ctx.clone()]);
             x[a_at..].copy_from_slice(&row[l.action.clone()]);
             if let Some(af) = &self.afterstate {
-                let (ctx, actions) = x.split_at_mut(a_at);
-                let (ctx, features) = ctx.split_at_mut(ctx_w);
-                for (j, a) in actions.chunks_exact(ACTION_DIM).enumerate() {
-                    af.act(ctx, j, &[0.0; ACTION_DIM], a);
-                }
-                af.features(ctx, actions, features);
+                af.fill(x);
             }
             let x_next = &mut buf.x_next[r * xw..(r + 1) * xw];
             x_next[..ctx_w].copy_from_slice(&row[next_ctx.clone()]);
@@ -685,8 +679,7 @@ fn put_actions(af: Option<&Afterstate>, x: &mut [f32], a_at: usize, j: usize, ac
 /// Zeroes the first-layer weights (or their gradients: `v` has the parameters' layout, W_1
 /// first, n_out × n_in row-major) on the input columns `cols`, so the network does not read
 /// them. Zero weights with zero gradients stay zero under Adam and Polyak averaging.
-fn zero_input_columns(v: &mut [f32], net: &Mlp, cols: &[usize]) {
-    let (n_in, n_out) = (net.n_in(), net.layer(0).1.len());
+fn zero_input_columns(v: &mut [f32], n_in: usize, n_out: usize, cols: &[usize]) {
     for row in v[..n_out * n_in].chunks_exact_mut(n_in) {
         for &c in cols {
             row[c] = 0.0;
@@ -723,7 +716,8 @@ fn fit_critic(
     grad.clear();
     grad.resize(critic.net.n_params(), 0.0);
     critic.net.backward(cache, d_q, grad, None);
-    zero_input_columns(grad, &critic.net, hidden_columns);
+    let (n_in, n_hidden) = (critic.net.n_in(), critic.net.layer(0).1.len());
+    zero_input_columns(grad, n_in, n_hidden, hidden_columns);
     critic.step(grad, clip);
     Some((loss, q_sum / b as f32))
 }
