@@ -12,10 +12,8 @@
 
 mod probe;
 
-use anyhow::{Context, bail};
-use probe::{PROBED_STEPS, TrainedRun, policy, rollout, step};
-use std::path::PathBuf;
-use uavnes_envsim::Env;
+use anyhow::bail;
+use probe::{TrainedRun, rollout};
 use uavnes_envsim::layout::Layout;
 use uavnes_envsim::observation::OffsetCode;
 use uavnes_shared::dims::PER_CLAIM;
@@ -25,75 +23,54 @@ use uavnes_shared::nn::Cache;
 const MIN_DISTANCE_M: f64 = 30.0;
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(
-        args.next()
-            .context("usage: claim_probe RUN_DIR [EPISODES]")?,
-    );
-    let episodes: u64 = args
-        .next()
-        .map_or(Ok(10), |s| s.parse())
-        .context("EPISODES")?;
+    let (dir, episodes, _) = probe::run_and_episodes("claim_probe RUN_DIR [EPISODES]")?;
     let mut run = TrainedRun::load(&dir, "claim_probe")?;
     let c = run.config.clone();
     if !c.observation.claim {
         bail!("claim_probe needs a run with observation.claim: o_i must carry the target");
     }
-    let mut env = Env::new(&c);
-    let d = env.dims;
+    let d = uavnes_shared::dims::Dims::from_config(&c);
     // The claim ends o_i (`observation::View::observation`).
     let offset_code = OffsetCode {
         half_width_m: Layout::new(&c.layout).half_width_m,
         offset_scale_m: c.observation.offset_scale_m,
     };
+    let gamma = c.maddpg.gamma;
     let mut cache = Cache::new();
-    let mut obs = vec![0f32; d.n_uavs * d.obs];
     let (mut q_diff, mut g_diff) = (Vec::new(), Vec::new());
     let (mut heading_cos, mut gradient_cos) = (0.0f64, 0.0f64);
-    for e in 0..episodes {
-        env.reset(1_000_000 + e);
-        loop {
-            let acts = policy(&env, &mut run.nets, &mut obs);
-            if PROBED_STEPS.contains(&env.t()) {
-                for i in 0..d.n_uavs {
-                    let claim = &obs[(i + 1) * d.obs - PER_CLAIM..(i + 1) * d.obs];
-                    let offset_m = offset_code.decode((f64::from(claim[0]), f64::from(claim[1])));
-                    let distance_m = offset_m[0].hypot(offset_m[1]);
-                    if claim[2] == 0.0 || distance_m < MIN_DISTANCE_M {
-                        continue;
-                    }
-                    let unit = [
-                        (offset_m[0] / distance_m) as f32,
-                        (offset_m[1] / distance_m) as f32,
-                    ];
-                    let step_to = |sign: f32| {
-                        let mut b = acts.clone();
-                        b[i][0] = sign * unit[0];
-                        b[i][1] = sign * unit[1];
-                        b
-                    };
-                    let (towards, away) = (step_to(1.0), step_to(-1.0));
-                    let q = |a: &[[f32; 3]], cache: &mut Cache| {
-                        f64::from(run.q_and_gradient(i, &run.critic_row(&obs, a), cache).0)
-                    };
-                    q_diff.push(q(&towards, &mut cache) - q(&away, &mut cache));
-                    let gamma = c.maddpg.gamma;
-                    g_diff.push(
-                        rollout(env.clone(), &towards, i, &mut run.nets, gamma)
-                            - rollout(env.clone(), &away, i, &mut run.nets, gamma),
-                    );
-                    // The actor's heading and the critic's dQ/da_i (x, y) against the target.
-                    let a = acts[i];
-                    heading_cos += f64::from(cos([a[0], a[1]], unit));
-                    let (_, grad) = run.q_and_gradient(i, &run.critic_row(&obs, &acts), &mut cache);
-                    gradient_cos += f64::from(cos([grad[0], grad[1]], unit));
-                }
-            }
-            if step(&mut env, &acts) {
-                break;
-            }
+    probe::each_probed_state(&mut run, episodes, |run, env, obs, acts, i| {
+        let claim = &obs[(i + 1) * d.obs - PER_CLAIM..(i + 1) * d.obs];
+        let offset_m = offset_code.decode((f64::from(claim[0]), f64::from(claim[1])));
+        let distance_m = offset_m[0].hypot(offset_m[1]);
+        if claim[2] == 0.0 || distance_m < MIN_DISTANCE_M {
+            return;
         }
-    }
+        let unit = [
+            (offset_m[0] / distance_m) as f32,
+            (offset_m[1] / distance_m) as f32,
+        ];
+        let step_to = |sign: f32| {
+            let mut b = acts.to_vec();
+            b[i][0] = sign * unit[0];
+            b[i][1] = sign * unit[1];
+            b
+        };
+        let (towards, away) = (step_to(1.0), step_to(-1.0));
+        let mut q = |a: &[[f32; 3]]| {
+            f64::from(run.q_and_gradient(i, &run.critic_row(obs, a), &mut cache).0)
+        };
+        q_diff.push(q(&towards) - q(&away));
+        g_diff.push(
+            rollout(env.clone(), &towards, i, &mut run.nets, gamma)
+                - rollout(env.clone(), &away, i, &mut run.nets, gamma),
+        );
+        // The actor's heading and the critic's dQ/da_i (x, y) against the target.
+        let a = acts[i];
+        heading_cos += f64::from(cos([a[0], a[1]], unit));
+        let (_, grad) = run.q_and_gradient(i, &run.critic_row(obs, acts), &mut cache);
+        gradient_cos += f64::from(cos([grad[0], grad[1]], unit));
+    });
     let k = q_diff.len().max(1) as f64;
     let mean = |v: &[f64]| v.iter().sum::<f64>() / k;
     let towards_wins = g_diff.iter().filter(|&&g| g > 0.0).count() as f64 / k;

@@ -12,72 +12,48 @@
 mod probe;
 
 use anyhow::Context;
-use probe::{HORIZON, PROBED_STEPS, TrainedRun, policy, rollout, step};
-use std::path::PathBuf;
-use uavnes_envsim::Env;
+use probe::{HORIZON, TrainedRun, rollout};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::Cache;
 
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(
-        args.next()
-            .context("usage: critic_probe RUN_DIR [EPISODES [DELTA]]")?,
-    );
-    let episodes: u64 = args
-        .next()
-        .map_or(Ok(10), |s| s.parse())
-        .context("EPISODES")?;
+    let (dir, episodes, mut args) =
+        probe::run_and_episodes("critic_probe RUN_DIR [EPISODES [DELTA]]")?;
     let delta: f32 = args
         .next()
         .map_or(Ok(0.3), |s| s.parse())
         .context("DELTA")?;
     let mut run = TrainedRun::load(&dir, "critic_probe")?;
     let gamma = run.config.maddpg.gamma;
-    let mut env = Env::new(&run.config);
-    let d = env.dims;
-    let mut obs = vec![0f32; d.n_uavs * d.obs];
     let mut cache = Cache::new();
     let (mut along_wins, mut probes) = (0u32, 0u32);
     let (mut gain_along, mut gain_against) = (0.0f64, 0.0f64);
     let (mut q_err, mut q_mean, mut g_mean) = (0.0f64, 0.0f64, 0.0f64);
-
-    for e in 0..episodes {
-        env.reset(1_000_000 + e);
-        loop {
-            let acts = policy(&env, &mut run.nets, &mut obs);
-            if PROBED_STEPS.contains(&env.t()) {
-                for i in 0..d.n_uavs {
-                    let x = run.critic_row(&obs, &acts);
-                    let (q, grad) = run.q_and_gradient(i, &x, &mut cache);
-                    let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
-                    if norm == 0.0 {
-                        continue;
-                    }
-                    let moved = |sign: f32| {
-                        let mut b = acts.clone();
-                        for k in 0..ACTION_DIM {
-                            b[i][k] = (b[i][k] + sign * delta * grad[k] / norm).clamp(-1.0, 1.0);
-                        }
-                        b
-                    };
-                    let base = rollout(env.clone(), &acts, i, &mut run.nets, gamma);
-                    let along = rollout(env.clone(), &moved(1.0), i, &mut run.nets, gamma);
-                    let against = rollout(env.clone(), &moved(-1.0), i, &mut run.nets, gamma);
-                    probes += 1;
-                    along_wins += u32::from(along > against);
-                    gain_along += along - base;
-                    gain_against += against - base;
-                    q_err += (f64::from(q) - base).abs();
-                    q_mean += f64::from(q);
-                    g_mean += base;
-                }
-            }
-            if step(&mut env, &acts) {
-                break;
-            }
+    probe::each_probed_state(&mut run, episodes, |run, env, obs, acts, i| {
+        let x = run.critic_row(obs, acts);
+        let (q, grad) = run.q_and_gradient(i, &x, &mut cache);
+        let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
+        if norm == 0.0 {
+            return;
         }
-    }
+        let moved = |sign: f32| {
+            let mut b = acts.to_vec();
+            for k in 0..ACTION_DIM {
+                b[i][k] = (b[i][k] + sign * delta * grad[k] / norm).clamp(-1.0, 1.0);
+            }
+            b
+        };
+        let base = rollout(env.clone(), acts, i, &mut run.nets, gamma);
+        let along = rollout(env.clone(), &moved(1.0), i, &mut run.nets, gamma);
+        let against = rollout(env.clone(), &moved(-1.0), i, &mut run.nets, gamma);
+        probes += 1;
+        along_wins += u32::from(along > against);
+        gain_along += along - base;
+        gain_against += against - base;
+        q_err += (f64::from(q) - base).abs();
+        q_mean += f64::from(q);
+        g_mean += base;
+    });
     let p = f64::from(probes.max(1));
     println!(
         "{probes} probes (δ = {delta}, horizon {HORIZON}): the critic's direction wins in {:.1} %; \

@@ -1,8 +1,8 @@
 //! What the critic probes share: a trained run loaded back, its actors as the policy, rollouts
 //! on copies of the environment, and a critic's input and action gradient at a state.
 
-use anyhow::bail;
-use std::path::Path;
+use anyhow::{Context, bail};
+use std::path::{Path, PathBuf};
 use uavnes_actor::ActorNets;
 use uavnes_envsim::afterstate::Afterstate;
 use uavnes_envsim::{Action, Env};
@@ -15,7 +15,19 @@ use uavnes_shared::nn::{Cache, Mlp};
 /// Steps each branch runs after the probed step (γ^60 = 0.05 at γ = 0.95).
 pub const HORIZON: u32 = 60;
 /// The probed steps of each episode.
-pub const PROBED_STEPS: [u32; 4] = [5, 20, 35, 50];
+const PROBED_STEPS: [u32; 4] = [5, 20, 35, 50];
+
+/// RUN_DIR and EPISODES (default 10) from the command line, and the arguments after them.
+pub fn run_and_episodes(usage: &str) -> anyhow::Result<(PathBuf, u64, std::env::Args)> {
+    let mut args = std::env::args();
+    args.next();
+    let dir = PathBuf::from(args.next().with_context(|| format!("usage: {usage}"))?);
+    let episodes = args
+        .next()
+        .map_or(Ok(10), |s| s.parse())
+        .context("EPISODES")?;
+    Ok((dir, episodes, args))
+}
 
 /// A run's config, critics and actors, as its checkpoint left them.
 pub struct TrainedRun {
@@ -84,6 +96,33 @@ impl TrainedRun {
     }
 }
 
+/// Runs `episodes` evaluation episodes (seeds 1 000 000 on) under the actors and calls
+/// `visit(run, env, o, a, i)` for each agent i at each of the `PROBED_STEPS`, with the joint
+/// observation o and the actors' joint action a of that state.
+pub fn each_probed_state(
+    run: &mut TrainedRun,
+    episodes: u64,
+    mut visit: impl FnMut(&mut TrainedRun, &Env, &[f32], &[[f32; 3]], usize),
+) {
+    let mut env = Env::new(&run.config);
+    let d = env.dims;
+    let mut obs = vec![0f32; d.n_uavs * d.obs];
+    for e in 0..episodes {
+        env.reset(1_000_000 + e);
+        loop {
+            let acts = policy(&env, &mut run.nets, &mut obs);
+            if PROBED_STEPS.contains(&env.t()) {
+                for i in 0..d.n_uavs {
+                    visit(run, &env, &obs, &acts, i);
+                }
+            }
+            if step(&mut env, &acts) {
+                break;
+            }
+        }
+    }
+}
+
 /// The actors' deterministic joint action in `env`; o is written into `obs`.
 pub fn policy(env: &Env, nets: &mut ActorNets, obs: &mut [f32]) -> Vec<[f32; 3]> {
     env.observations(obs);
@@ -123,7 +162,7 @@ pub fn rollout(
 }
 
 /// Steps `env` by the joint action `acts`; true at the episode's end.
-pub fn step(env: &mut Env, acts: &[[f32; 3]]) -> bool {
+fn step(env: &mut Env, acts: &[[f32; 3]]) -> bool {
     let actions: Vec<Action> = acts.iter().map(|a| env.limits.from_tanh(*a)).collect();
     env.step(&actions).done
 }
