@@ -680,6 +680,9 @@ fn put_actions(af: Option<&Afterstate>, x: &mut [f32], a_at: usize, j: usize, ac
 /// first, n_out × n_in row-major) on the input columns `cols`, so the network does not read
 /// them. Zero weights with zero gradients stay zero under Adam and Polyak averaging.
 fn zero_input_columns(v: &mut [f32], n_in: usize, n_out: usize, cols: &[usize]) {
+    if cols.is_empty() {
+        return;
+    }
     for row in v[..n_out * n_in].chunks_exact_mut(n_in) {
         for &c in cols {
             row[c] = 0.0;
