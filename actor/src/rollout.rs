@@ -2,6 +2,8 @@
 //! write one transition row per env, in the shared row layout, wherever the caller says
 //! (straight into a loaned shared-memory slice, or a Vec in process).
 
+use std::collections::VecDeque;
+
 use crate::noise::OuNoise;
 use crate::policy::ActorNets;
 use uavnes_envsim::evaluation::{EpisodeAccumulator, EpisodeStats};
@@ -32,6 +34,16 @@ pub struct Rollout {
     /// k env steps per decision and γ, for the row's reward Σ_{j<k} γ^j r_{t+j}.
     action_repeat: u32,
     gamma: f64,
+    /// n decisions per row (`maddpg.n_step`).
+    n_step: usize,
+    /// Per env, the rows of its last decisions still gathering rewards (oldest first), and
+    /// the finished rows not yet handed out (n-step windows: docs/architecture.md).
+    open: Vec<VecDeque<Vec<f32>>>,
+    ready: Vec<VecDeque<Vec<f32>>>,
+    /// Row buffers for reuse, so that a step allocates nothing once warm.
+    spare: Vec<Vec<f32>>,
+    /// Each env's last decision's Σ_{j<k} γ^j r_{t+j}, per agent.
+    decision_reward: Vec<Vec<f32>>,
     /// Current s and o_1..o_N of each env, contiguous as in a row.
     state: Vec<Vec<f32>>,
     obs: Vec<Vec<f32>>,
@@ -62,6 +74,11 @@ impl Rollout {
             explore: true,
             action_repeat: c.maddpg.action_repeat,
             gamma: c.maddpg.gamma,
+            n_step: c.maddpg.n_step as usize,
+            open: vec![VecDeque::new(); n_envs],
+            ready: vec![VecDeque::new(); n_envs],
+            spare: Vec::new(),
+            decision_reward: vec![vec![0.0; d.n_uavs]; n_envs],
             state: vec![vec![0.0; layout.state.len()]; n_envs],
             obs: vec![vec![0.0; d.n_uavs * d.obs]; n_envs],
             acc: vec![EpisodeAccumulator::default(); n_envs],
@@ -110,8 +127,15 @@ impl Rollout {
     }
 
     /// Takes one decision in every env, holds it for `maddpg.action_repeat` env steps and writes
-    /// the env's row into `rows` (n_envs × row len, any initial content). Episodes that ended
+    /// one row per env into `rows` (n_envs × row len, any initial content). Episodes that ended
     /// are pushed to `finished` and restarted.
+    ///
+    /// With `maddpg.n_step` n > 1 the row handed out is the oldest finished one: decision t's
+    /// row is complete n decisions later, and at the episode's end its last n − 1 rows
+    /// complete at once, to be handed out during the next episode's first n − 1 decisions,
+    /// when no row completes. Only the run's first n − 1 decisions find none waiting; each
+    /// then hands out its own one-decision row (the one-step target, γ_row = γ^k), and still
+    /// gets its n-decision row later.
     pub fn step(
         &mut self,
         nets: &mut ActorNets,
@@ -123,7 +147,7 @@ impl Rollout {
         let n = d.n_uavs;
         assert_eq!(rows.len(), self.venv.len() * l.len, "rows buffer");
         for e in 0..self.venv.len() {
-            let row = &mut rows[e * l.len..(e + 1) * l.len];
+            let mut row = self.spare.pop().unwrap_or_else(|| vec![0.0; l.len]);
             for i in 0..n {
                 nets.act(
                     i,
@@ -147,38 +171,95 @@ impl Rollout {
             }
             row[l.state.clone()].copy_from_slice(&self.state[e]);
             row[l.obs.clone()].copy_from_slice(&self.obs[e]);
+            row[l.reward.clone()].fill(0.0);
+            self.open[e].push_back(row);
         }
         // validate.rs: k divides T, so an episode ends only on a decision's last step.
         let mut discount = 1.0;
         for j in 0..self.action_repeat {
             self.venv.step(&self.actions, &mut self.infos);
             for e in 0..self.venv.len() {
-                let row = &mut rows[e * l.len..(e + 1) * l.len];
                 let env = self.venv.env(e);
-                for (i, r) in env.rewards().iter().enumerate() {
-                    let held = if j == 0 { 0.0 } else { row[l.reward.start + i] };
-                    row[l.reward.start + i] = held + (discount * *r) as f32;
+                for (held, r) in self.decision_reward[e].iter_mut().zip(env.rewards()) {
+                    let before = if j == 0 { 0.0 } else { *held };
+                    *held = before + (discount * *r) as f32;
                 }
                 self.acc[e].add(&self.infos[e]);
                 debug_assert!(!self.infos[e].done || j + 1 == self.action_repeat);
             }
             discount *= self.gamma;
         }
+        // γ^k, one decision's discount.
+        let decision_discount = discount;
         for e in 0..self.venv.len() {
-            let row = &mut rows[e * l.len..(e + 1) * l.len];
-            let env = self.venv.env(e);
-            if !l.next_state.is_empty() {
-                env.global_state(&mut row[l.next_state.clone()]);
+            let done = self.infos[e].done;
+            // R += γ^{km} R_m: the newest row (m = 0) takes this decision's reward as it is.
+            let open = &mut self.open[e];
+            let newest = open.len() - 1;
+            for (at, row) in open.iter_mut().enumerate() {
+                let m = newest - at;
+                let scale = decision_discount.powi(m as i32);
+                for (r, add) in row[l.reward.clone()]
+                    .iter_mut()
+                    .zip(&self.decision_reward[e])
+                {
+                    *r = if m == 0 {
+                        *add
+                    } else {
+                        *r + (scale * f64::from(*add)) as f32
+                    };
+                }
             }
-            env.observations(&mut row[l.next_obs.clone()]);
-            row[l.done] = if self.infos[e].done { 1.0 } else { 0.0 };
-            if self.infos[e].done {
+            let complete = if done {
+                open.len()
+            } else {
+                usize::from(open.len() == self.n_step)
+            };
+            // s' and o' as the env is now (a new episode's reset replaces them below).
+            let env = self.venv.env(e);
+            if !self.state[e].is_empty() {
+                env.global_state(&mut self.state[e]);
+            }
+            env.observations(&mut self.obs[e]);
+            let next = (&self.state[e][..], &self.obs[e][..]);
+            for _ in 0..complete {
+                let mut row = open.pop_front().expect("a complete row");
+                let span = open.len() + 1;
+                finish_row(
+                    &l,
+                    &mut row,
+                    next,
+                    decision_discount.powi(span as i32),
+                    done,
+                );
+                self.ready[e].push_back(row);
+            }
+            let out = &mut rows[e * l.len..(e + 1) * l.len];
+            match self.ready[e].pop_front() {
+                Some(row) => {
+                    out.copy_from_slice(&row);
+                    self.spare.push(row);
+                }
+                None => {
+                    // The run's first n − 1 decisions: this decision's own one-step row.
+                    let newest = self.open[e].back().expect("this decision's row");
+                    out.copy_from_slice(newest);
+                    finish_row(&l, out, next, decision_discount, done);
+                }
+            }
+            if done {
                 finished.push(self.acc[e].finish());
                 self.start_episode(e);
-            } else {
-                self.state[e].copy_from_slice(&row[l.next_state.clone()]);
-                self.obs[e].copy_from_slice(&row[l.next_obs.clone()]);
             }
         }
     }
+}
+
+/// Writes what a row learns at its window's end: s' and o' (`next`, the env as it is now),
+/// γ_row and done.
+fn finish_row(l: &RowLayout, row: &mut [f32], next: (&[f32], &[f32]), discount: f64, done: bool) {
+    row[l.next_state.clone()].copy_from_slice(next.0);
+    row[l.next_obs.clone()].copy_from_slice(next.1);
+    row[l.discount] = discount as f32;
+    row[l.done] = if done { 1.0 } else { 0.0 };
 }

@@ -1,6 +1,7 @@
 //! `Rollout` rows against the environment stepped by hand: with `maddpg.action_repeat = k`, one
 //! row per decision, holding its action k steps and carrying r = Σ_{j<k} γ^j r_{t+j} and o_{t+k};
-//! the evaluation policy holds its decisions likewise.
+//! the evaluation policy holds its decisions likewise. With `maddpg.n_step = n`, a row spans n
+//! decisions, cut short at the episode's end, and no decision's row is lost or doubled.
 
 use uavnes_actor::rollout::train_episode_seed;
 use uavnes_actor::{ActorNets, Decentralised, Rollout};
@@ -14,12 +15,17 @@ use uavnes_shared::{ActorMap, Config, Dims, RowLayout};
 const RUN_SEED: u64 = 17;
 
 fn config(action_repeat: u32) -> Config {
+    config_n(action_repeat, 1)
+}
+
+fn config_n(action_repeat: u32, n_step: u32) -> Config {
     ConfigBuilder::new()
         .set("users.count=40")
         .set("uav.count=2")
         .set("episode.steps=12")
         .set("maddpg.gamma=0.9")
         .set(&format!("maddpg.action_repeat={action_repeat}"))
+        .set(&format!("maddpg.n_step={n_step}"))
         .build()
         .unwrap()
 }
@@ -139,4 +145,143 @@ fn the_evaluation_policy_holds_each_decision_for_k_steps() {
         env.step(&actions);
     }
     assert!(changed > 0, "the decisions change between holds");
+}
+
+/// One decision of an episode stepped by hand: o_t, a_t, its Σ_{j<k} γ^j r and o after it.
+struct Decision {
+    obs: Vec<f32>,
+    raw: Vec<[f32; 3]>,
+    reward: Vec<f64>,
+    next: Vec<f32>,
+}
+
+fn by_hand(c: &Config, nets: &mut ActorNets, episode: u64) -> Vec<Decision> {
+    let d = Dims::from_config(c);
+    let k = c.maddpg.action_repeat;
+    let mut env = Env::new(c);
+    env.reset(train_episode_seed(RUN_SEED, 0, episode));
+    (0..c.episode.steps / k)
+        .map(|_| {
+            let mut obs = vec![0.0; d.n_uavs * d.obs];
+            env.observations(&mut obs);
+            let mut raw = vec![[0.0f32; 3]; d.n_uavs];
+            let mut actions = vec![Action::default(); d.n_uavs];
+            for i in 0..d.n_uavs {
+                nets.act(i, &obs[i * d.obs..(i + 1) * d.obs], &mut raw[i]);
+                actions[i] = env.limits.from_tanh(raw[i]);
+            }
+            let mut reward = vec![0.0f64; d.n_uavs];
+            for j in 0..k {
+                env.step(&actions);
+                for (i, r) in env.rewards().iter().enumerate() {
+                    reward[i] += c.maddpg.gamma.powi(j as i32) * r;
+                }
+            }
+            let mut next = vec![0.0; d.n_uavs * d.obs];
+            env.observations(&mut next);
+            Decision {
+                obs,
+                raw,
+                reward,
+                next,
+            }
+        })
+        .collect()
+}
+
+/// The row of decision `t` spanning `span` decisions of `episode`.
+fn assert_row(
+    c: &Config,
+    l: &RowLayout,
+    row: &[f32],
+    episode: &[Decision],
+    t: usize,
+    span: usize,
+    what: &str,
+) {
+    let g = c.maddpg.gamma.powi(c.maddpg.action_repeat as i32);
+    let last = &episode[t + span - 1];
+    assert_eq!(&row[l.obs.clone()], &episode[t].obs[..], "{what}: o_t");
+    assert_eq!(
+        &row[l.next_obs.clone()],
+        &last.next[..],
+        "{what}: o' after {span} decisions"
+    );
+    for i in 0..l.dims.n_uavs {
+        assert_eq!(
+            &row[l.agent_action(i)],
+            &episode[t].raw[i][..],
+            "{what}: a_{i}"
+        );
+        let want: f64 = (0..span)
+            .map(|m| g.powi(m as i32) * episode[t + m].reward[i])
+            .sum();
+        let r = f64::from(row[l.reward.start + i]);
+        assert!(
+            (r - want).abs() < 1e-5,
+            "{what}, agent {i}: reward {r}, Σ γ^(km) R = {want}"
+        );
+    }
+    let discount = f64::from(row[l.discount]);
+    assert!(
+        (discount - g.powi(span as i32)).abs() < 1e-6,
+        "{what}: γ_row {discount}"
+    );
+    assert_eq!(
+        row[l.done] == 1.0,
+        t + span == episode.len(),
+        "{what}: done"
+    );
+}
+
+#[test]
+fn an_n_step_row_spans_n_decisions_cut_at_the_episode_end_and_none_is_lost() {
+    let (k, n) = (2, 3);
+    let c = config_n(k, n);
+    let layout = RowLayout::from_config(&c);
+    let mut nets = nets(&c);
+    let mut rollout = Rollout::new(&c, layout.clone(), 0, RUN_SEED, 1);
+    rollout.set_explore(false);
+    let episodes = [by_hand(&c, &mut nets, 0), by_hand(&c, &mut nets, 1)];
+    let decisions = episodes[0].len();
+    assert_eq!(decisions, 6);
+    let mut row = vec![0.0; layout.len];
+    let mut finished = Vec::new();
+    let n = n as usize;
+    // What each of the first 2·6 + 2 steps hands out: the run's first n − 1 decisions their
+    // own one-step rows, then decision t − (n − 1)'s n-step row, the end of an episode's window
+    // cut short, its last n − 1 rows during the next episode's first decisions.
+    let mut expected: Vec<(usize, usize, usize)> = (0..n - 1).map(|t| (0, t, 1)).collect();
+    for e in 0..episodes.len() {
+        expected.extend((0..decisions).map(|t| (e, t, n.min(decisions - t))));
+    }
+    assert_eq!(expected.len(), 2 * decisions + n - 1);
+    for (step, &(e, t, span)) in expected.iter().enumerate() {
+        rollout.step(&mut nets, &mut row, &mut finished);
+        assert_row(
+            &c,
+            &layout,
+            &row,
+            &episodes[e],
+            t,
+            span,
+            &format!("step {step}: episode {e}, decision {t}, {span} decisions"),
+        );
+    }
+    assert_eq!(finished.len(), 2);
+}
+
+#[test]
+fn one_step_rows_discount_by_one_decision() {
+    let c = config_n(3, 1);
+    let layout = RowLayout::from_config(&c);
+    let mut nets = nets(&c);
+    let mut rollout = Rollout::new(&c, layout.clone(), 0, RUN_SEED, 1);
+    rollout.set_explore(false);
+    let episode = by_hand(&c, &mut nets, 0);
+    let mut row = vec![0.0; layout.len];
+    for t in 0..episode.len() {
+        rollout.step(&mut nets, &mut row, &mut Vec::new());
+        assert_row(&c, &layout, &row, &episode, t, 1, &format!("decision {t}"));
+    }
 }

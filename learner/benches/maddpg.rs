@@ -46,10 +46,14 @@ fn bench(c: &mut Criterion) {
             let layout = RowLayout::from_config(&cfg);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
             let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
+            let mut rows: Vec<f32> = (0..b * layout.len)
+                .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+                .collect();
+            for row in rows.chunks_exact_mut(layout.len) {
+                row[layout.discount] = cfg.maddpg.gamma as f32;
+            }
             let batch = SampleBatch {
-                rows: (0..b * layout.len)
-                    .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-                    .collect(),
+                rows,
                 weights: vec![1.0; b],
                 indices: vec![0; b],
                 keys: vec![0; b],

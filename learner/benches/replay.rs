@@ -1,4 +1,4 @@
-//! Prioritized replay at the default size: 65 536 rows of the default joint transition (283 f32
+//! Prioritized replay at the default size: 65 536 rows of the default joint transition (284 f32
 //! with the joint-observation critic; `RowLayout::from_config`), filled before timing, so every insert overwrites and every sample walks a full
 //! tree. Shapes: a 64-row actor message in, a 256- and a 1024-row minibatch out, 256 priorities
 //! back.

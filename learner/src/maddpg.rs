@@ -13,9 +13,11 @@
 //! 2. y_i = r_i + γ·Q'_i(s', a'_1, …, a'_N) (target critics); with `twin_critics`,
 //!    y_i = r_i + γ·min(Q'_i¹, Q'_i²), and both critics learn it (TD3's clipped double Q);
 //!    with `advantage_learning` α > 0, y_i −= α·(Q'_i(s, a_i ← μ'_i(o_i)) − Q'_i(s, a))
-//!    (Baird 1999's advantage learning, which widens the gap between actions). With
-//!    `action_repeat` k, a row spans k steps and γ is γ^k. Episodes end only by the time limit
-//!    T, a truncation: the target bootstraps through it (the state carries no clock);
+//!    (Baird 1999's advantage learning, which widens the gap between actions). γ is the
+//!    row's own γ_row: γ^{k·m} for a row of m decisions of k steps (`action_repeat` k,
+//!    `n_step` n ≥ m; r is then the window's discounted sum and s' its end). Episodes end only
+//!    by the time limit T, a truncation: the target bootstraps through it (the state carries
+//!    no clock);
 //! 3. critic loss L_i = (1/B) Σ_b w_b (Q_i(s, a) − y_i)², w the PER importance weights;
 //! 4. actor loss J_i = −(1/B) Σ_b Q_i(s, a_1, …, μ_i(o_i), …, a_N) (+ λ·(1/B)Σ_b ‖μ_i(o_i)‖²
 //!    when `action_l2` > 0), the other agents' actions from the batch (or, with
@@ -57,8 +59,6 @@ const HEAD_INIT: f32 = 3e-3;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hyper {
     pub critic_input: CriticInput,
-    /// The discount of a row's bootstrap: γ^k, k = `maddpg.action_repeat` env steps per row.
-    pub gamma: f32,
     /// τ, Polyak rate.
     pub tau: f32,
     pub actor_lr: f64,
@@ -87,8 +87,6 @@ impl Hyper {
         let m = &c.maddpg;
         Hyper {
             critic_input: m.critic_input,
-            // A row spans k steps (maddpg.action_repeat): its target bootstraps with γ^k.
-            gamma: m.gamma.powi(m.action_repeat as i32) as f32,
             tau: m.tau as f32,
             actor_lr: m.actor_lr,
             critic_lr: m.critic_lr,
@@ -234,6 +232,8 @@ struct Buffers {
     obs: Vec<Vec<f32>>,
     next_obs: Vec<Vec<f32>>,
     rewards: Vec<Vec<f32>>,
+    /// γ_row of each row: the discount of its bootstrap.
+    discounts: Vec<f32>,
     weights: Vec<f32>,
     y: Vec<f32>,
     d_q: Vec<f32>,
@@ -385,14 +385,16 @@ impl Maddpg {
         buf.td_abs.resize_with(n, Vec::new);
         buf.weights.clear();
         buf.weights.extend_from_slice(&batch.weights);
+        buf.discounts.clear();
         for i in 0..n {
             buf.obs[i].resize(b * d.obs, 0.0);
             buf.next_obs[i].resize(b * d.obs, 0.0);
             buf.rewards[i].resize(b, 0.0);
             buf.td_abs[i].resize(b, 0.0);
         }
-        // Gather the columns of the batch: x, next states and observations, rewards.
+        // Gather the columns of the batch: x, next states and observations, rewards, γ_row.
         for (r, row) in batch.rows.chunks_exact(l.len).enumerate() {
+            buf.discounts.push(row[l.discount]);
             let x = &mut buf.x[r * xw..(r + 1) * xw];
             x[..ctx_w].copy_from_slice(&row[ctx.clone()]);
             x[a_at..].copy_from_slice(&row[l.action.clone()]);
@@ -464,8 +466,8 @@ impl Maddpg {
                 let q2 = twin.target.forward(&buf.x_next, b, &mut buf.critic_cache);
                 buf.y.iter_mut().zip(q2).for_each(|(q, q2)| *q = q.min(*q2));
             }
-            for (y, r) in buf.y.iter_mut().zip(&buf.rewards[i]) {
-                *y = r + self.hyper.gamma * *y;
+            for ((y, r), g) in buf.y.iter_mut().zip(&buf.rewards[i]).zip(&buf.discounts) {
+                *y = r + g * *y;
             }
             // Advantage learning: y_i −= α (Q'_i(x, a_i ← μ'_i(o_i)) − Q'_i(x, a)).
             let alpha = self.hyper.advantage_learning;
@@ -746,9 +748,11 @@ mod tests {
             .unwrap()
     }
 
-    /// `b` rows of uniform values in [−1, 1), every agent's reward `reward(row)`.
+    /// `b` rows of uniform values in [−1, 1), every agent's reward `reward(row)`, each row's
+    /// γ_row the one-step γ of `c`.
     fn random_batch(
         l: &RowLayout,
+        c: &Config,
         rng: &mut impl Rng,
         b: usize,
         reward: impl Fn(&[f32]) -> f32,
@@ -758,6 +762,7 @@ mod tests {
             let mut row: Vec<f32> = (0..l.len)
                 .map(|_| rng.random::<f32>() * 2.0 - 1.0)
                 .collect();
+            row[l.discount] = c.maddpg.gamma as f32;
             let r = reward(&row);
             for i in 0..l.dims.n_uavs {
                 row[l.reward.start + i] = r;
@@ -794,7 +799,7 @@ mod tests {
         let mut batch = SampleBatch::default();
         let mut pr = Vec::new();
         for _ in 0..updates {
-            batch = random_batch(&l, &mut rng, b, |row| {
+            batch = random_batch(&l, &c, &mut rng, b, |row| {
                 let a0: f32 = row[l.agent_action(0)].iter().map(|x| x * x).sum();
                 if reward_pulls_to_zero { -a0 } else { 0.0 }
             });
@@ -851,7 +856,7 @@ mod tests {
         let before = act_all(&m);
         let mut pr = Vec::new();
         for _ in 0..5 {
-            let batch = random_batch(&l, &mut rng, 32, |row| -row[l.agent_action(1)][0]);
+            let batch = random_batch(&l, &c, &mut rng, 32, |row| -row[l.agent_action(1)][0]);
             m.update(&batch, &mut pr).unwrap();
         }
         (m.actors.len(), before, act_all(&m))
@@ -900,7 +905,7 @@ mod tests {
         let before = x_of(&m);
         let mut priorities = Vec::new();
         for _ in 0..1500 {
-            let batch = random_batch(&l, &mut rng, 64, |row| {
+            let batch = random_batch(&l, &c, &mut rng, 64, |row| {
                 let x = row[l.agent_obs(0).start];
                 let a_x = row[l.action.start];
                 -(x + a_x * move_per_unit as f32) * 10.0
@@ -973,7 +978,7 @@ mod tests {
         let c = small(0.0, false);
         let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let a = random_batch(&l, &mut rng, 32, |_| 0.5);
+        let a = random_batch(&l, &c, &mut rng, 32, |_| 0.5);
         // The same rows with other replayed actions of agent 1.
         let mut b = a.clone();
         for row in b.rows.chunks_mut(l.len) {
@@ -1063,7 +1068,7 @@ mod tests {
         let c = teacher_config(1.0, 1e-30);
         let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(6);
-        let batch = random_batch(&l, &mut rng, 64, |_| 0.1);
+        let batch = random_batch(&l, &c, &mut rng, 64, |_| 0.1);
         let (with, without) = actor_0_with_and_without_teacher(true, &batch);
         assert_eq!(
             max_diff(&with, &without),
@@ -1091,10 +1096,12 @@ mod tests {
         };
         let mut pr = Vec::new();
         for _ in 0..updates {
-            let batch = random_batch(&l, &mut rng, 32, |row| -gap(row, &row[l.agent_action(0)]));
+            let batch = random_batch(&l, &c, &mut rng, 32, |row| {
+                -gap(row, &row[l.agent_action(0)])
+            });
             m.update(&batch, &mut pr).unwrap();
         }
-        let test = random_batch(&l, &mut rng, 256, |_| 0.0);
+        let test = random_batch(&l, &c, &mut rng, 256, |_| 0.0);
         mean_over_rows(&m, &test, |r, a| gap(r, a).sqrt())
     }
 
@@ -1136,7 +1143,7 @@ mod tests {
             )
         };
         for update in 0..4 {
-            let batch = random_batch(&l, &mut rng, 32, |row| row[0]);
+            let batch = random_batch(&l, &c, &mut rng, 32, |row| row[0]);
             let before = snapshot(&m);
             let stats = m.update(&batch, &mut Vec::new()).unwrap();
             let after = snapshot(&m);
@@ -1170,12 +1177,38 @@ mod tests {
         m.critics[0].net.params().to_vec()
     }
 
+    /// y_i = r_i + γ_row Q'_i: each row brings its own discount (a window of the n-step
+    /// rollout cut short by the episode's end spans fewer decisions); the config's γ is the
+    /// actors' business, not the update's.
+    #[test]
+    fn the_target_bootstraps_with_each_rows_own_discount() {
+        let c = td3_config(&[]);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        let plain = critic_0_after_update(&[], &batch);
+        let other_gamma = critic_0_after_update(&["maddpg.gamma=0.5", "maddpg.n_step=3"], &batch);
+        assert_eq!(
+            max_diff(&plain, &other_gamma),
+            0.0,
+            "the update reads γ_row only"
+        );
+        let mut cut = batch.clone();
+        for row in cut.rows.chunks_exact_mut(l.len).step_by(2) {
+            row[l.discount] = 0.5;
+        }
+        assert!(
+            max_diff(&plain, &critic_0_after_update(&[], &cut)) > 0.0,
+            "γ_row = 0.5 on half the rows changes y_i"
+        );
+    }
+
     #[test]
     fn target_smoothing_noise_moves_the_td_target_within_its_clip() {
         let c = td3_config(&[]);
         let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
         let plain = critic_0_after_update(&[], &batch);
         let noisy = critic_0_after_update(&["maddpg.target_noise=0.2"], &batch);
         let clipped = critic_0_after_update(
@@ -1200,9 +1233,10 @@ mod tests {
     /// drawn after every other network, so critic 1 starts the same); lowered, it steps on Q'².
     #[test]
     fn twin_critics_learn_the_lower_target() {
-        let l = RowLayout::from_config(&td3_config(&[]));
+        let c = td3_config(&[]);
+        let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
         let after = |twin_shift: Option<f32>| {
             let c = td3_config(&[&format!("maddpg.twin_critics={}", twin_shift.is_some())]);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
@@ -1232,9 +1266,10 @@ mod tests {
     /// steps exactly as without it; elsewhere it steps differently.
     #[test]
     fn advantage_learning_moves_the_target_by_the_target_critics_action_gap() {
-        let l = RowLayout::from_config(&td3_config(&[]));
+        let c = td3_config(&[]);
+        let l = RowLayout::from_config(&c);
         let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &mut rng, 32, |_| 0.3);
+        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
         let fresh = |alpha: f64| {
             let c = td3_config(&[&format!("maddpg.advantage_learning={alpha}")]);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);

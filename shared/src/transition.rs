@@ -1,12 +1,12 @@
-//! The flat layout of one joint transition `(s, o_1..o_N, a, r, s', o'_1..o'_N, done)`.
+//! The flat layout of one joint transition `(s, o_1..o_N, a, r, s', o'_1..o'_N, γ_row, done)`.
 //!
 //! Defined once: the actor writes rows in this layout straight into shared memory, the learner's
 //! replay stores them as they are and its update reads them by these offsets.
 //!
 //! s and s' are carried only when the critics read them (`maddpg.critic_input =
 //! "global_state"`). With the default joint-observation critic they would be 1 260 of the
-//! row's 1 543 values, written by every actor, moved through shared memory and held in the
-//! replay for nothing; without them a default row is 283 values (1.1 KiB).
+//! row's 1 544 values, written by every actor, moved through shared memory and held in the
+//! replay for nothing; without them a default row is 284 values (1.1 KiB).
 
 use crate::config::{Config, CriticInput};
 use crate::dims::{ACTION_DIM, Dims};
@@ -21,7 +21,12 @@ pub struct RowLayout {
     pub reward: Range<usize>,
     pub next_state: Range<usize>,
     pub next_obs: Range<usize>,
-    /// 1.0 when s' ends the episode (time limit), else 0.0.
+    /// γ_row, the discount of the row's bootstrap: y = r + γ_row Q'(s', a'). γ^{k·m} for a row
+    /// spanning m decisions of k steps (`maddpg.n_step`, `maddpg.action_repeat`); it is written
+    /// per row because a window cut short by the episode's end spans fewer decisions.
+    pub discount: usize,
+    /// 1.0 when s' ends the episode (time limit), else 0.0. Information only: the episode is
+    /// truncated, not terminated, so the target bootstraps through it.
     pub done: usize,
     /// f32 values per row.
     pub len: usize,
@@ -51,6 +56,7 @@ impl RowLayout {
         let reward = take(dims.n_uavs);
         let next_state = take(state_len);
         let next_obs = take(dims.n_uavs * dims.obs);
+        let discount = take(1).start;
         let done = take(1).start;
         RowLayout {
             dims,
@@ -60,6 +66,7 @@ impl RowLayout {
             reward,
             next_state,
             next_obs,
+            discount,
             done,
             len: at,
         }
@@ -96,7 +103,7 @@ mod tests {
         assert_eq!(d.obs, 45);
         assert_eq!(d.state, 630);
         let l = RowLayout::new(d, CriticInput::GlobalState);
-        assert_eq!(l.len, 630 + 135 + 9 + 3 + 630 + 135 + 1);
+        assert_eq!(l.len, 630 + 135 + 9 + 3 + 630 + 135 + 2);
         assert_eq!(l.agent_obs(2).end, l.obs.end);
         assert_eq!(l.agent_action(1), l.action.start + 3..l.action.start + 6);
         assert_eq!(l.done, l.len - 1);
@@ -107,9 +114,10 @@ mod tests {
         let d = Dims::new(3, 21, 150, 5);
         let l = RowLayout::new(d, CriticInput::JointObservations);
         assert!(l.state.is_empty() && l.next_state.is_empty());
-        assert_eq!(l.len, 135 + 9 + 3 + 135 + 1);
+        assert_eq!(l.len, 135 + 9 + 3 + 135 + 2);
         assert_eq!(l.obs.start, 0);
-        assert_eq!(l.next_obs.end, l.done);
+        assert_eq!(l.next_obs.end, l.discount);
+        assert_eq!(l.discount + 1, l.done);
         assert_eq!(l.done, l.len - 1);
         let default = RowLayout::from_config(&Config::default_scenario());
         assert_eq!(default, l, "the default critic reads joint observations");

@@ -64,6 +64,19 @@ fn every_invalid_field_gives_its_own_error() {
         invalid_fields(&["maddpg.critic_afterstate=true", "reward.shaping=1"]),
         ["maddpg.critic_afterstate"]
     );
+    // An n-step window fits in an episode's decisions: T / k = 100 / 4 = 25.
+    assert_eq!(invalid_fields(&["maddpg.n_step=0"]), ["maddpg.n_step"]);
+    assert_eq!(
+        invalid_fields(&["maddpg.n_step=26", "maddpg.action_repeat=4"]),
+        ["maddpg.n_step"]
+    );
+    assert!(
+        ConfigBuilder::new()
+            .set("maddpg.n_step=25")
+            .set("maddpg.action_repeat=4")
+            .build()
+            .is_ok()
+    );
     // Several bad fields: one error each, in field order.
     assert_eq!(
         invalid_fields(&["uav.p_max_w=-1", "users.count=0", "replay.alpha=2.0"]),
@@ -191,6 +204,8 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "shaping",
         "shaping_margin",
         "critic_afterstate",
+        "action_repeat",
+        "n_step",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -212,6 +227,8 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["reward.shaping=1"],
         &["reward.shaping_margin=0.3"],
         &["maddpg.critic_afterstate=true"],
+        &["maddpg.action_repeat=2"],
+        &["maddpg.n_step=3"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

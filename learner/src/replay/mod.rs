@@ -8,7 +8,7 @@
 //!   `row_len` f32 values. Rows live in one preallocated `capacity × row_len` buffer; inserting
 //!   past capacity overwrites the oldest row (FIFO, Reverb's `Fifo` remover). Memory is the rows'
 //!   bytes plus `2 × 2 × next_pow2(capacity) × 8` bytes of tree ([`Replay::memory_bytes`]); at
-//!   the default 65 536 × 283 that is 74 186 752 B (70.8 MiB) of rows and 2 MiB of tree.
+//!   the default 65 536 × 284 that is 74 448 896 B (71.0 MiB) of rows and 2 MiB of tree.
 //! - **Keys.** Every inserted row gets a key: its insertion number, 0, 1, 2, … It lives in slot
 //!   `key % capacity`, and `key / capacity` is that slot's generation. A key stays valid until
 //!   `capacity` more rows have been inserted, i.e. until its slot is overwritten.
@@ -755,7 +755,7 @@ mod tests {
 
     #[test]
     fn memory_at_default_capacity() {
-        let r = Replay::new(283, &cfg(65536, Sampling::Prioritized, 0.6));
-        assert_eq!(r.memory_bytes(), 74_186_752 + 2 * 2 * 65536 * 8);
+        let r = Replay::new(284, &cfg(65536, Sampling::Prioritized, 0.6));
+        assert_eq!(r.memory_bytes(), 74_448_896 + 2 * 2 * 65536 * 8);
     }
 }

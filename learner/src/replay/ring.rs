@@ -3,7 +3,7 @@
 //! One `Vec<f32>` of `capacity × row_len` values is allocated up front and never grows: a row
 //! is a plain slice of it, so inserting costs one `memcpy` and no allocation, sampling reads
 //! rows in place, and the memory per stored row is exactly the row's bytes
-//! (`row_len × 4`; the default 283-value row is 1132 B) with no per-row header or pointer.
+//! (`row_len × 4`; the default 284-value row is 1136 B) with no per-row header or pointer.
 //! The allocation is zero-filled (`calloc`), so the OS commits pages only as rows arrive.
 
 /// See the module docs. Slots are filled `0, 1, …, capacity − 1` and then overwritten in the

@@ -388,6 +388,14 @@ pub struct Maddpg {
         skip_serializing_if = "is_default_action_repeat"
     )]
     pub action_repeat: u32,
+    /// n: n-step returns (Sutton 1988; Ape-X DDPG and D4PG use n = 5). A replay row carries
+    /// decision t's o_t and a_t, R = Σ_{m<n} γ^{km} r_{t+m} over the next n decisions (each
+    /// decision's own r as above) and o_{t+n}, and its target bootstraps with γ^{kn}. Near the
+    /// episode's end the window stops at T: fewer decisions, and a discount to match (the
+    /// row's `discount` column). The intermediate decisions are the behaviour policy's, as in
+    /// Ape-X. 1: the paper's one-step targets.
+    #[serde(default = "default_n_step", skip_serializing_if = "is_default_n_step")]
+    pub n_step: u32,
     /// Critics read the joint observation as the joint action leaves it (envsim's
     /// `afterstate`): each UAV's position moved by v_i Δt, its offsets to what it observes
     /// shifted back, its power the new one; the actions stay in the input too. Needs joint
@@ -591,6 +599,14 @@ fn default_shaping_margin() -> f64 {
 
 fn is_default_shaping_margin(v: &f64) -> bool {
     *v == default_shaping_margin()
+}
+
+fn default_n_step() -> u32 {
+    1
+}
+
+fn is_default_n_step(v: &u32) -> bool {
+    *v == default_n_step()
 }
 
 fn default_action_repeat() -> u32 {

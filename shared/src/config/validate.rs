@@ -328,6 +328,16 @@ impl Config {
                 ),
             );
         }
+        c.at_least_one("maddpg.n_step", m.n_step.into());
+        let decisions = self.episode.steps / m.action_repeat.max(1);
+        if m.n_step > decisions {
+            c.inconsistent(
+                "maddpg.n_step",
+                format!(
+                    "spans more decisions than an episode has ({decisions} = episode.steps / maddpg.action_repeat)"
+                ),
+            );
+        }
         if m.critic_afterstate && m.critic_input != CriticInput::JointObservations {
             c.inconsistent(
                 "maddpg.critic_afterstate",
