@@ -55,19 +55,6 @@ use uavnes_shared::transition::RowLayout;
 /// Bound of the uniform init of both heads.
 const HEAD_INIT: f32 = 3e-3;
 
-/// Full-speed headings of the critic search (`search_weight`), as Greedy's
-/// `baselines.greedy_headings`; candidate 0 is hovering.
-const SEARCH_HEADINGS: usize = 8;
-
-/// (a_x, a_y) of search candidate `c`: hover for 0, else heading 2π(c − 1)/H at full speed.
-fn search_velocity(c: usize) -> [f32; 2] {
-    if c == 0 {
-        return [0.0, 0.0];
-    }
-    let angle = std::f32::consts::TAU * (c - 1) as f32 / SEARCH_HEADINGS as f32;
-    [angle.cos(), angle.sin()]
-}
-
 /// The hyperparameters of the update, each named once (config `[maddpg]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hyper {
@@ -84,8 +71,6 @@ pub struct Hyper {
     /// λ_T at update 0, and the update at which it has fallen to 0 (0: never).
     pub teacher_weight: f32,
     pub teacher_until_update: u64,
-    /// λ_S of the pull towards the critic's best sampled action (0: off).
-    pub search_weight: f32,
     /// σ̃ and c of the target policy smoothing, d of the delayed policy updates.
     pub target_noise: f32,
     pub target_noise_clip: f32,
@@ -111,7 +96,6 @@ impl Hyper {
             partner_actions: m.partner_actions,
             teacher_weight: m.teacher_weight as f32,
             teacher_until_update: m.teacher_until_update,
-            search_weight: m.search_weight as f32,
             target_noise: m.target_noise as f32,
             target_noise_clip: m.target_noise_clip as f32,
             policy_delay: u64::from(m.policy_delay),
@@ -244,8 +228,6 @@ struct Buffers {
     a_new: Vec<f32>,
     /// T(o_i) of the batch, and Q_i with it in place of μ_i(o_i) (then the Q-filter's mask).
     a_teacher: Vec<f32>,
-    /// One sampled action per row, for the critic search.
-    a_candidate: Vec<f32>,
     q_teacher: Vec<f32>,
     obs: Vec<Vec<f32>>,
     next_obs: Vec<Vec<f32>>,
@@ -562,17 +544,9 @@ impl Maddpg {
                     PartnerActions::Replay => &buf.x,
                     PartnerActions::Current => &buf.x_current,
                 });
-            // A target action per row for the Q-filtered pull: the claim rule's T(o_i), or
-            // the critic's best sampled action S_i; into a_teacher, its Q_i into q_teacher.
-            let claim_weight = self.hyper.teacher_weight_at(update);
-            let claim = self.teacher.filter(|_| claim_weight > 0.0);
-            let search = self.hyper.search_weight > 0.0;
-            let (teacher, teacher_weight) = match (claim, search) {
-                (Some(_), _) => (true, claim_weight),
-                (None, true) => (true, self.hyper.search_weight),
-                (None, false) => (false, 0.0),
-            };
-            if let Some(t) = claim {
+            let teacher_weight = self.hyper.teacher_weight_at(update);
+            let teacher = self.teacher.filter(|_| teacher_weight > 0.0);
+            if let Some(t) = teacher {
                 buf.a_teacher.clear();
                 for o in buf.obs[i].chunks_exact(d.obs) {
                     buf.a_teacher.extend_from_slice(&t.action(o));
@@ -584,30 +558,11 @@ impl Maddpg {
                     b,
                     &mut buf.critic_cache,
                 ));
-            } else if search {
-                buf.q_teacher.clear();
-                buf.q_teacher.resize(b, f32::NEG_INFINITY);
-                buf.a_teacher.resize(b * ACTION_DIM, 0.0);
-                for candidate in 0..=SEARCH_HEADINGS {
-                    buf.a_candidate.clear();
-                    for a in buf.a_new.chunks_exact(ACTION_DIM) {
-                        let [vx, vy] = search_velocity(candidate);
-                        buf.a_candidate.extend_from_slice(&[vx, vy, a[2]]);
-                    }
-                    put_actions(af, &mut buf.x_pi, a_at, i, &buf.a_candidate);
-                    let q = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
-                    let rows = buf.q_teacher.iter_mut().zip(q);
-                    for (r, (best, q)) in rows.enumerate().filter(|(_, (best, q))| **q > **best) {
-                        *best = *q;
-                        let cols = r * ACTION_DIM..(r + 1) * ACTION_DIM;
-                        buf.a_teacher[cols.clone()].copy_from_slice(&buf.a_candidate[cols]);
-                    }
-                }
             }
             put_actions(af, &mut buf.x_pi, a_at, i, &buf.a_new);
             let q_pi = critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache);
             let actor_loss = -q_pi.iter().sum::<f32>() / b as f32;
-            if teacher {
+            if teacher.is_some() {
                 // From here on the Q-filter's mask m: 1 where T's action is rated higher.
                 for (q_t, q) in buf.q_teacher.iter_mut().zip(q_pi) {
                     *q_t = f32::from(u8::from(*q_t > *q));
@@ -651,8 +606,8 @@ impl Maddpg {
                     *d += k * a;
                 }
             }
-            // + λ_T·(1/B)Σ m‖a_i − T‖²: d/da = 2λ_T m (a − T)/B (λ_S and S_i alike).
-            if teacher {
+            // + λ_T·(1/B)Σ m‖a_i − T‖²: d/da = 2λ_T m (a − T)/B.
+            if teacher.is_some() {
                 let k = 2.0 * teacher_weight / b as f32;
                 for r in (0..b).filter(|&r| buf.q_teacher[r] > 0.0) {
                     let cols = r * ACTION_DIM..(r + 1) * ACTION_DIM;

@@ -351,14 +351,6 @@ pub struct Maddpg {
     /// λ_T falls linearly to 0 at this update; 0: λ_T stays.
     #[serde(default, skip_serializing_if = "is_default")]
     pub teacher_until_update: u64,
-    /// λ_S of the actor's λ_S·mean‖μ_i(o_i) − S_i‖² towards the critic's own best action S_i:
-    /// of hovering and 8 full-speed headings (each with μ_i's power), the one Q_i rates highest,
-    /// on the rows where Q_i rates it above μ_i(o_i) (the teacher's Q-filter). The sampled
-    /// policy gradient of Wiehe et al. 2018: where the critic's ∂Q/∂a_i at μ_i points away
-    /// from a farther better action, the search still finds it. Not with `teacher_weight`
-    /// (one target per row). 0: the paper's loss.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub search_weight: f64,
     /// σ̃ of TD3's target policy smoothing (Fujimoto et al. 2018): the target actions a'_j get
     /// clip(N(0, σ̃²), −c, c) before the critics' targets read them; 0: MADDPG's plain a'_j.
     #[serde(default, skip_serializing_if = "is_default")]

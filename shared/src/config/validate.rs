@@ -314,14 +314,6 @@ impl Config {
         c.positive("maddpg.critic_grad_clip", m.critic_grad_clip);
         c.non_negative("maddpg.action_l2", m.action_l2);
         c.non_negative("maddpg.teacher_weight", m.teacher_weight);
-        c.non_negative("maddpg.search_weight", m.search_weight);
-        if m.search_weight > 0.0 && m.teacher_weight > 0.0 {
-            c.inconsistent(
-                "maddpg.search_weight",
-                "one target per row: set maddpg.teacher_weight = 0 or maddpg.search_weight = 0"
-                    .into(),
-            );
-        }
         c.non_negative("maddpg.target_noise", m.target_noise);
         c.non_negative("maddpg.target_noise_clip", m.target_noise_clip);
         c.at_least_one("maddpg.policy_delay", m.policy_delay.into());
