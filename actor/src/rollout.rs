@@ -171,7 +171,6 @@ impl Rollout {
             }
             row[l.state.clone()].copy_from_slice(&self.state[e]);
             row[l.obs.clone()].copy_from_slice(&self.obs[e]);
-            row[l.reward.clone()].fill(0.0);
             self.open[e].push_back(row);
         }
         // validate.rs: k divides T, so an episode ends only on a decision's last step.
