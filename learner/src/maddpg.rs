@@ -1128,6 +1128,15 @@ mod tests {
         b.build().unwrap()
     }
 
+    /// The TD3 tests' rows: 32 random rows of the default-sized config paying 0.3.
+    fn td3_batch() -> (RowLayout, SampleBatch) {
+        let c = td3_config(&[]);
+        let l = RowLayout::from_config(&c);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
+        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        (l, batch)
+    }
+
     #[test]
     fn with_a_policy_delay_the_actors_and_targets_step_on_every_dth_update() {
         let c = td3_config(&["maddpg.policy_delay=2"]);
@@ -1182,10 +1191,7 @@ mod tests {
     /// actors' business, not the update's.
     #[test]
     fn the_target_bootstraps_with_each_rows_own_discount() {
-        let c = td3_config(&[]);
-        let l = RowLayout::from_config(&c);
-        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        let (l, batch) = td3_batch();
         let plain = critic_0_after_update(&[], &batch);
         let other_gamma = critic_0_after_update(&["maddpg.gamma=0.5", "maddpg.n_step=3"], &batch);
         assert_eq!(
@@ -1205,10 +1211,7 @@ mod tests {
 
     #[test]
     fn target_smoothing_noise_moves_the_td_target_within_its_clip() {
-        let c = td3_config(&[]);
-        let l = RowLayout::from_config(&c);
-        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        let (_, batch) = td3_batch();
         let plain = critic_0_after_update(&[], &batch);
         let noisy = critic_0_after_update(&["maddpg.target_noise=0.2"], &batch);
         let clipped = critic_0_after_update(
@@ -1233,10 +1236,7 @@ mod tests {
     /// drawn after every other network, so critic 1 starts the same); lowered, it steps on Q'².
     #[test]
     fn twin_critics_learn_the_lower_target() {
-        let c = td3_config(&[]);
-        let l = RowLayout::from_config(&c);
-        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        let (l, batch) = td3_batch();
         let after = |twin_shift: Option<f32>| {
             let c = td3_config(&[&format!("maddpg.twin_critics={}", twin_shift.is_some())]);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
@@ -1266,10 +1266,7 @@ mod tests {
     /// steps exactly as without it; elsewhere it steps differently.
     #[test]
     fn advantage_learning_moves_the_target_by_the_target_critics_action_gap() {
-        let c = td3_config(&[]);
-        let l = RowLayout::from_config(&c);
-        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(4);
-        let batch = random_batch(&l, &c, &mut rng, 32, |_| 0.3);
+        let (l, batch) = td3_batch();
         let fresh = |alpha: f64| {
             let c = td3_config(&[&format!("maddpg.advantage_learning={alpha}")]);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
