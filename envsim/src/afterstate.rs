@@ -187,22 +187,28 @@ impl Afterstate {
     /// Writes the features of the moved `ctx` and the joint action `actions` into `out`.
     pub fn features(&self, ctx: &[f32], actions: &[f32], out: &mut [f32]) {
         debug_assert_eq!(out.len(), self.features_len());
-        for (j, (out, a)) in out
-            .chunks_exact_mut(self.features_per_agent())
-            .zip(actions.chunks_exact(ACTION_DIM))
-            .enumerate()
-        {
-            let speed2 = a[0] * a[0] + a[1] * a[1];
-            out[0] = speed2.sqrt();
-            out[1] = speed2;
-            let (fields, n) = self.fields(ctx, j);
-            for (o, f) in out[SPEED_FEATURES..].iter_mut().zip(&fields[..n]) {
-                *o = if f.occupied {
-                    (1.0 - ctx[f.at].hypot(ctx[f.at + 1]) / f.reach).max(0.0)
-                } else {
-                    0.0
-                };
-            }
+        for j in 0..self.dims.n_uavs {
+            self.agent_features(ctx, j, actions, out);
+        }
+    }
+
+    /// Rewrites agent `j`'s features in `out` (all agents' features). They read only a_j and
+    /// the offsets in o_j, which only a_j moves: an agent's new action leaves the others' as
+    /// they were.
+    pub fn agent_features(&self, ctx: &[f32], j: usize, actions: &[f32], out: &mut [f32]) {
+        let per = self.features_per_agent();
+        let out = &mut out[j * per..(j + 1) * per];
+        let a = &actions[j * ACTION_DIM..(j + 1) * ACTION_DIM];
+        let speed2 = a[0] * a[0] + a[1] * a[1];
+        out[0] = speed2.sqrt();
+        out[1] = speed2;
+        let (fields, n) = self.fields(ctx, j);
+        for (o, f) in out[SPEED_FEATURES..].iter_mut().zip(&fields[..n]) {
+            *o = if f.occupied {
+                (1.0 - ctx[f.at].hypot(ctx[f.at + 1]) / f.reach).max(0.0)
+            } else {
+                0.0
+            };
         }
     }
 

@@ -1,5 +1,6 @@
-//! One MADDPG update (N = 3, default network sizes) at batch 256 and 1024, for both critic
-//! inputs, with the achieved GEMM GFLOP/s printed (forward and backward products counted).
+//! One MADDPG update (N = 3, default network sizes) at batch 128 (the default), 256 and 1024,
+//! for both critic inputs and for the afterstate critics (`maddpg.critic_afterstate`), with
+//! the achieved GEMM GFLOP/s printed (forward and backward products counted).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -24,22 +25,36 @@ fn bwd(sizes: &[usize], b: usize) -> f64 {
     2.0 * fwd(sizes, b) - 2.0 * (b * sizes[0] * sizes[1]) as f64
 }
 
-fn update_flops(actor: &[usize], critic: &[usize], n: usize, b: usize) -> f64 {
+/// `input_grad_cols`: the critic input columns whose gradient the actor step needs (a_i's 3,
+/// or the afterstate's whole row).
+fn update_flops(
+    actor: &[usize],
+    critic: &[usize],
+    n: usize,
+    b: usize,
+    input_grad_cols: usize,
+) -> f64 {
     let target_actors = n as f64 * fwd(actor, b);
     let critic_step = 2.0 * fwd(critic, b) + bwd(critic, b);
-    // ∂Q/∂a_i: ∂x of every critic layer but the first, whose ∂x is 3 columns only.
+    // ∂Q/∂a_i: ∂x of every critic layer but the first, whose ∂x is `input_grad_cols` only.
     let critic_input_grad = fwd(critic, b) - 2.0 * (b * critic[0] * critic[1]) as f64
-        + 2.0 * (b * ACTION_DIM * critic[1]) as f64;
+        + 2.0 * (b * input_grad_cols * critic[1]) as f64;
     let actor_step = fwd(actor, b) + fwd(critic, b) + critic_input_grad + bwd(actor, b);
     target_actors + n as f64 * (critic_step + actor_step)
 }
 
 fn bench(c: &mut Criterion) {
-    for critic_input in ["global_state", "joint_observations"] {
-        for b in [256usize, 1024] {
+    let variants = [
+        ("global_state", false),
+        ("joint_observations", false),
+        ("joint_observations", true),
+    ];
+    for (critic_input, afterstate) in variants {
+        for b in [128usize, 256, 1024] {
             let cfg = ConfigBuilder::new()
                 .set(&format!("maddpg.batch_size={b}"))
                 .set(&format!("maddpg.critic_input={critic_input}"))
+                .set(&format!("maddpg.critic_afterstate={afterstate}"))
                 .set("rate_limiter.min_size_to_sample=2048")
                 .build()
                 .unwrap();
@@ -62,8 +77,14 @@ fn bench(c: &mut Criterion) {
             let mut pr = Vec::new();
             let a = m.actors[0].net.shape().sizes.clone();
             let q = m.critics[0].net.shape().sizes.clone();
-            let flops = update_flops(&a, &q, layout.dims.n_uavs, b);
-            let name = format!("maddpg_update/{critic_input}/batch_{b}");
+            let grad_cols = if afterstate { q[0] } else { ACTION_DIM };
+            let flops = update_flops(&a, &q, layout.dims.n_uavs, b, grad_cols);
+            let input = if afterstate {
+                "afterstate"
+            } else {
+                critic_input
+            };
+            let name = format!("maddpg_update/{input}/batch_{b}");
             let mut elapsed = std::time::Duration::ZERO;
             let mut iters = 0u64;
             c.bench_function(&name, |bch| {
@@ -78,6 +99,9 @@ fn bench(c: &mut Criterion) {
                     e
                 })
             });
+            if iters == 0 {
+                continue; // filtered out by the bench's name pattern
+            }
             let per = elapsed.as_secs_f64() / iters as f64;
             eprintln!(
                 "{name}: {:.2} ms/update, {:.2} GFLOP/update, {:.1} GFLOP/s",

@@ -671,7 +671,7 @@ fn put_actions(af: Option<&Afterstate>, x: &mut [f32], a_at: usize, j: usize, ac
                 let (ctx, features) = ctx.split_at_mut(af.context_len());
                 af.act(ctx, j, old, a);
                 old.copy_from_slice(a);
-                af.features(ctx, row_actions, features);
+                af.agent_features(ctx, j, row_actions, features);
             }
             None => old.copy_from_slice(a),
         }
