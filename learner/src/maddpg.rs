@@ -929,6 +929,41 @@ mod tests {
         }
     }
 
+    /// put_actions moves agent j from its old action's afterstate to the new one's: the row it
+    /// leaves is the row built from scratch for the new joint action, features included.
+    #[test]
+    fn putting_an_action_gives_the_afterstate_row_of_the_new_joint_action() {
+        let mut c = small(0.0, false);
+        c.maddpg.critic_afterstate = true;
+        let af = Afterstate::from_config(&c).unwrap();
+        let d = RowLayout::from_config(&c).dims;
+        let mut rng = StreamRng::seed_from_u64(3);
+        let mut uniform = |len: usize| -> Vec<f32> {
+            (0..len).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect()
+        };
+        let n = d.n_uavs;
+        for _ in 0..20 {
+            let obs = uniform(n * d.obs);
+            let old = uniform(n * ACTION_DIM);
+            let j = 1;
+            let new_j = uniform(ACTION_DIM);
+            let mut moved = Vec::new();
+            af.critic_row(&obs, &old, &mut moved);
+            put_actions(Some(&af), &mut moved, af.actions_at(), j, &new_j);
+            let mut new = old.clone();
+            new[j * ACTION_DIM..(j + 1) * ACTION_DIM].copy_from_slice(&new_j);
+            let mut scratch = Vec::new();
+            af.critic_row(&obs, &new, &mut scratch);
+            assert_eq!(moved.len(), scratch.len());
+            for (k, (x, y)) in moved.iter().zip(&scratch).enumerate() {
+                assert!(
+                    (x - y).abs() < 1e-5,
+                    "column {k}: put {x}, from scratch {y}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn actor_follows_the_critic_towards_better_actions() {
         for share in [false, true] {
