@@ -604,6 +604,11 @@ impl Env {
     pub fn links(&self) -> &Links {
         &self.links
     }
+    /// For tests that change what a policy could know of this step's channel.
+    #[cfg(test)]
+    pub(crate) fn links_mut(&mut self) -> &mut Links {
+        &mut self.links
+    }
     /// Coverage of the last step.
     pub fn coverage(&self) -> &Coverage {
         &self.coverage

@@ -206,6 +206,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "critic_afterstate",
         "action_repeat",
         "n_step",
+        "greedy_channel",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -229,6 +230,8 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["maddpg.critic_afterstate=true"],
         &["maddpg.action_repeat=2"],
         &["maddpg.n_step=3"],
+        &["baselines.greedy_channel=last"],
+        &["baselines.greedy_channel=mean_fading"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

@@ -272,6 +272,25 @@ pub struct Baselines {
     pub knn_power_fraction: f64,
     pub greedy_headings: u32,
     pub greedy_power_levels: Vec<f64>,
+    /// What QoS-Aware Greedy knows of the channel of the step it acts in.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub greedy_channel: GreedyChannel,
+}
+
+/// The channel QoS-Aware Greedy searches on. SCENARIO.md draws step t's fading before its
+/// actions and lets Greedy search on it; the other two are causal: a UAV that moves 20 m cannot
+/// know the small-scale fading it will find there (docs/experiments.md, session 10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GreedyChannel {
+    /// Step t's own fading, GBS interference and demands (SCENARIO.md's Greedy).
+    #[default]
+    Current,
+    /// Step t's GBS interference and demands, the UAV links' fading at its mean |h̃|² = 1.
+    MeanFading,
+    /// Step t − 1's links: fading, interference and demands as last measured (on the
+    /// episode's first step, which has none, `MeanFading`).
+    Last,
 }
 
 /// Where actor i's update takes the other agents' actions a_j (j ≠ i) from.
