@@ -8,7 +8,7 @@ use std::hint::black_box;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Head, Mlp, MlpShape};
+use uavnes_shared::nn::{Head, Mlp, MlpShape, Norm};
 use uavnes_shared::streams::{Stream, rng};
 use uavnes_shared::{ActorMap, Config, Dims, RowLayout};
 
@@ -22,6 +22,7 @@ fn nets(c: &Config) -> ActorNets {
     let shape = MlpShape {
         sizes,
         head: Head::Tanh,
+        norm: Norm::None,
     };
     let map = ActorMap::from_config(c);
     let mut r = rng(1, Stream::Init, 0);

@@ -8,7 +8,7 @@ use uavnes_actor::{ActorNets, Decentralised, Rollout};
 use uavnes_envsim::{Action, Env, Policy};
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Head, Mlp, MlpShape};
+use uavnes_shared::nn::{Head, Mlp, MlpShape, Norm};
 use uavnes_shared::streams::{Stream, rng};
 use uavnes_shared::{ActorMap, Config, Dims, RowLayout};
 
@@ -36,6 +36,7 @@ fn nets(c: &Config) -> ActorNets {
     let shape = MlpShape {
         sizes: vec![d.obs, 16, ACTION_DIM],
         head: Head::Tanh,
+        norm: Norm::None,
     };
     let map = ActorMap::from_config(c);
     let mut r = rng(RUN_SEED, Stream::Init, 0);

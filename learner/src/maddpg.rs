@@ -48,7 +48,7 @@ use uavnes_envsim::claim::ClaimTeacher;
 use uavnes_shared::ActorMap;
 use uavnes_shared::config::{Config, CriticInput, PartnerActions, PriorityReduce};
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
+use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, Norm, polyak};
 use uavnes_shared::streams::{StreamRng, mix64};
 use uavnes_shared::transition::RowLayout;
 
@@ -122,6 +122,7 @@ pub fn actor_shape(c: &Config, obs_dim: usize) -> MlpShape {
     MlpShape {
         sizes,
         head: Head::Tanh,
+        norm: Norm::None,
     }
 }
 
@@ -132,6 +133,11 @@ pub fn critic_shape(c: &Config, critic_input: usize) -> MlpShape {
     MlpShape {
         sizes,
         head: Head::Linear,
+        norm: if c.maddpg.critic_layer_norm {
+            Norm::Layer
+        } else {
+            Norm::None
+        },
     }
 }
 
@@ -1219,6 +1225,35 @@ mod tests {
         let mut m = Maddpg::new(&c, RowLayout::from_config(&c), &mut rng);
         m.update(batch, &mut Vec::new()).unwrap();
         m.critics[0].net.params().to_vec()
+    }
+
+    /// `critic_layer_norm` normalises the critics' hidden layers only: the actors (what the wire
+    /// carries) and every parameter count stay as they were, and the same initial parameters
+    /// take another step.
+    #[test]
+    fn layer_norm_reaches_the_critics_and_nothing_else() {
+        let c = td3_config(&["maddpg.critic_layer_norm=true"]);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+        let m = Maddpg::new(&c, RowLayout::from_config(&c), &mut rng);
+        let plain_c = td3_config(&[]);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(7);
+        let plain = Maddpg::new(&plain_c, RowLayout::from_config(&plain_c), &mut rng);
+        for (a, b) in m.critics.iter().zip(&plain.critics) {
+            assert_eq!(a.net.shape().norm, Norm::Layer);
+            assert_eq!(a.target.shape().norm, Norm::Layer);
+            assert_eq!(a.net.params(), b.net.params(), "the same draws");
+        }
+        for a in &m.actors {
+            assert_eq!(a.net.shape().norm, Norm::None);
+        }
+        let (_, batch) = td3_batch();
+        let normed = critic_0_after_update(&["maddpg.critic_layer_norm=true"], &batch);
+        let unnormed = critic_0_after_update(&[], &batch);
+        assert!(normed.iter().all(|x| x.is_finite()));
+        assert!(
+            max_diff(&normed, &unnormed) > 0.0,
+            "layer norm changes the step"
+        );
     }
 
     /// y_i = r_i + γ_row Q'_i: each row brings its own discount (a window of the n-step

@@ -207,6 +207,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "action_repeat",
         "n_step",
         "greedy_channel",
+        "critic_layer_norm",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -232,6 +233,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["maddpg.n_step=3"],
         &["baselines.greedy_channel=last"],
         &["baselines.greedy_channel=mean_fading"],
+        &["maddpg.critic_layer_norm=true"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

@@ -422,6 +422,11 @@ pub struct Maddpg {
     /// before the move). false: MADDPG's (o, a).
     #[serde(default, skip_serializing_if = "is_default")]
     pub critic_afterstate: bool,
+    /// Layer normalisation (no gain, no bias) between each hidden layer of the critics and its
+    /// ReLU (`shared::nn::Norm::Layer`). No parameter is added, so checkpoints keep their
+    /// tensors. false: the paper's plain MLP.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub critic_layer_norm: bool,
     pub priority: PriorityReduce,
     pub updates_per_publish: u32,
     pub lr_schedule: LrSchedule,

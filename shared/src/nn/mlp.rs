@@ -16,11 +16,29 @@ pub enum Head {
     Linear,
 }
 
-/// Layer widths `[n_in, h1, …, n_out]` and the head. At least two entries, none zero.
+/// What sits between a hidden layer's affine map and its ReLU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Norm {
+    /// Nothing: a = relu(z).
+    #[default]
+    None,
+    /// Layer normalisation without gain or bias (Ba et al. 2016; PyTorch's
+    /// `elementwise_affine = False`): a = relu((z − μ) / √(σ² + ε)), μ and σ² over the row's
+    /// units, ε = [`LAYER_NORM_EPS`]. It adds no parameter, so the flat layout is the same with
+    /// or without it. A fix for critics that fit poorly (Ball et al. 2023; Nauman et al. 2024).
+    Layer,
+}
+
+/// ε of [`Norm::Layer`] (PyTorch's default).
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+
+/// Layer widths `[n_in, h1, …, n_out]`, the head and the hidden layers' normalisation. At least
+/// two sizes, none zero.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct MlpShape {
     pub sizes: Vec<usize>,
     pub head: Head,
+    pub norm: Norm,
 }
 
 impl MlpShape {
@@ -276,6 +294,9 @@ impl Mlp {
                 }
                 let dst = &mut nxt[..ly.n_out];
                 dense_one(w, bias, src, dst);
+                if self.shape.norm == Norm::Layer {
+                    layer_norm_row(dst);
+                }
                 relu_in_place(dst);
                 std::mem::swap(&mut cur, &mut nxt);
             }
@@ -296,12 +317,19 @@ impl Mlp {
             batch * self.n_in(),
             "forward: x must be batch × n_in"
         );
-        cache.prepare(&self.shape.sizes, batch);
+        cache.prepare(&self.shape, batch);
         cache.input.copy_from_slice(x);
         let last = self.layers.len() - 1;
         for (l, ly) in self.layers.iter().enumerate() {
-            let (done, rest) = cache.acts.split_at_mut(l);
-            let src: &[f32] = if l == 0 { &cache.input } else { &done[l - 1] };
+            let Cache {
+                input,
+                acts,
+                normed,
+                inv_std,
+                ..
+            } = &mut *cache;
+            let (done, rest) = acts.split_at_mut(l);
+            let src: &[f32] = if l == 0 { input } else { &done[l - 1] };
             let dst = &mut rest[0][..];
             let w = &self.params[ly.w..ly.b];
             let bias = &self.params[ly.b..ly.b + ly.n_out];
@@ -319,6 +347,13 @@ impl Mlp {
             if l == last {
                 head_in_place(self.shape.head, dst);
             } else {
+                if self.shape.norm == Norm::Layer {
+                    // z ← n = (z − μ)/σ̂, kept for the backward, then a = relu(n).
+                    for (row, inv) in dst.chunks_exact_mut(ly.n_out).zip(inv_std[l].iter_mut()) {
+                        *inv = layer_norm_row(row);
+                    }
+                    normed[l].copy_from_slice(dst);
+                }
                 relu_in_place(dst);
             }
         }
@@ -386,7 +421,7 @@ impl Mlp {
         d_input: Option<(&mut [f32], Range<usize>)>,
     ) {
         assert!(
-            cache.valid && cache.sizes == self.shape.sizes,
+            cache.valid && cache.sizes == self.shape.sizes && cache.norm == self.shape.norm,
             "backward: the cache holds no forward of a {:?} network",
             self.shape.sizes
         );
@@ -406,6 +441,8 @@ impl Mlp {
         let Cache {
             input,
             acts,
+            normed,
+            inv_std,
             delta,
             delta_prev,
             ..
@@ -467,6 +504,16 @@ impl Mlp {
                 for (d, &a) in delta_prev.iter_mut().zip(a_prev) {
                     *d = if a <= 0.0 { 0.0 } else { *d };
                 }
+                if self.shape.norm == Norm::Layer {
+                    // ∂L/∂n → ∂L/∂z through n = (z − μ)/σ̂.
+                    let rows = delta_prev
+                        .chunks_exact_mut(ly.n_in)
+                        .zip(normed[l - 1].chunks_exact(ly.n_in))
+                        .zip(&inv_std[l - 1]);
+                    for ((d, n), &inv) in rows {
+                        layer_norm_backward_row(d, n, inv);
+                    }
+                }
                 std::mem::swap(delta, delta_prev);
             } else if let Some((dx, cols)) = d_input.take() {
                 // ∂x[:, cols] = δ_1·W_1[:, cols]: the column block of W_1 is a strided view.
@@ -481,6 +528,28 @@ impl Mlp {
                 );
             }
         }
+    }
+}
+
+/// n = (z − μ)/√(σ² + ε) over one row, in place; returns 1/√(σ² + ε). σ² is the biased
+/// variance (1/H Σ (z − μ)²), as in Ba et al. (2016) and PyTorch.
+fn layer_norm_row(z: &mut [f32]) -> f32 {
+    let h = z.len() as f32;
+    let mean = z.iter().sum::<f32>() / h;
+    let var = z.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / h;
+    let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+    z.iter_mut().for_each(|x| *x = (*x - mean) * inv);
+    inv
+}
+
+/// ∂L/∂z from g = ∂L/∂n, in place: ∂z = (1/σ̂)·(g − mean(g) − n·mean(g ⊙ n)), the layer-norm
+/// Jacobian (μ and σ̂ depend on every z of the row).
+fn layer_norm_backward_row(g: &mut [f32], n: &[f32], inv_std: f32) {
+    let h = g.len() as f32;
+    let mean_g = g.iter().sum::<f32>() / h;
+    let mean_gn = g.iter().zip(n).map(|(g, n)| g * n).sum::<f32>() / h;
+    for (g, &n) in g.iter_mut().zip(n) {
+        *g = inv_std * (*g - mean_g - n * mean_gn);
     }
 }
 
@@ -556,12 +625,17 @@ impl Scratch {
 pub struct Cache {
     /// Shape and batch of the forward held, checked by `backward`.
     sizes: Vec<usize>,
+    norm: Norm,
     batch: usize,
     valid: bool,
     /// Copy of the input: ∂W_1 needs it, and the caller's slice is not borrowed past `forward`.
     input: Vec<f32>,
     /// acts[l] = output of layer l after its activation, batch × sizes[l + 1].
     acts: Vec<Vec<f32>>,
+    /// With [`Norm::Layer`], per hidden layer: the normalised n before the ReLU (batch × width)
+    /// and 1/σ̂ per row (batch); empty otherwise.
+    normed: Vec<Vec<f32>>,
+    inv_std: Vec<Vec<f32>>,
     delta: Vec<f32>,
     delta_prev: Vec<f32>,
 }
@@ -571,17 +645,35 @@ impl Cache {
         Cache::default()
     }
 
-    fn prepare(&mut self, sizes: &[usize], batch: usize) {
+    fn prepare(&mut self, shape: &MlpShape, batch: usize) {
+        let sizes = &shape.sizes[..];
         if self.sizes != sizes {
             self.sizes.clear();
             self.sizes.extend_from_slice(sizes);
         }
         self.batch = batch;
+        self.norm = shape.norm;
         self.valid = true;
         self.input.resize(batch * sizes[0], 0.0);
         self.acts.resize_with(sizes.len() - 1, Vec::new);
         for (a, &n) in self.acts.iter_mut().zip(&sizes[1..]) {
             a.resize(batch * n, 0.0);
+        }
+        let hidden = if shape.norm == Norm::Layer {
+            sizes.len() - 2
+        } else {
+            0
+        };
+        self.normed.resize_with(hidden, Vec::new);
+        self.inv_std.resize_with(hidden, Vec::new);
+        for ((n, inv), &w) in self
+            .normed
+            .iter_mut()
+            .zip(&mut self.inv_std)
+            .zip(&sizes[1..])
+        {
+            n.resize(batch * w, 0.0);
+            inv.resize(batch, 0.0);
         }
     }
 
@@ -590,6 +682,8 @@ impl Cache {
     pub(super) fn buffers(&self) -> Vec<(*const f32, usize)> {
         let mut v = vec![(self.input.as_ptr(), self.input.capacity())];
         v.extend(self.acts.iter().map(|a| (a.as_ptr(), a.capacity())));
+        v.extend(self.normed.iter().map(|a| (a.as_ptr(), a.capacity())));
+        v.extend(self.inv_std.iter().map(|a| (a.as_ptr(), a.capacity())));
         v.push((self.delta.as_ptr(), self.delta.capacity()));
         v.push((self.delta_prev.as_ptr(), self.delta_prev.capacity()));
         v
