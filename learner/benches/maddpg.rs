@@ -1,6 +1,7 @@
 //! One MADDPG update (N = 3, default network sizes) at batch 128 (the default), 256 and 1024,
-//! for both critic inputs and for the afterstate critics (`maddpg.critic_afterstate`), with
-//! the achieved GEMM GFLOP/s printed (forward and backward products counted).
+//! for both critic inputs, for the afterstate critics (`maddpg.critic_afterstate`) and for
+//! critics with layer norm (`maddpg.critic_layer_norm`), with the achieved GEMM GFLOP/s printed
+//! (forward and backward products counted).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -44,17 +45,20 @@ fn update_flops(
 }
 
 fn bench(c: &mut Criterion) {
+    // (critic input, afterstate, layer norm)
     let variants = [
-        ("global_state", false),
-        ("joint_observations", false),
-        ("joint_observations", true),
+        ("global_state", false, false),
+        ("joint_observations", false, false),
+        ("joint_observations", true, false),
+        ("joint_observations", false, true),
     ];
-    for (critic_input, afterstate) in variants {
+    for (critic_input, afterstate, layer_norm) in variants {
         for b in [128usize, 256, 1024] {
             let cfg = ConfigBuilder::new()
                 .set(&format!("maddpg.batch_size={b}"))
                 .set(&format!("maddpg.critic_input={critic_input}"))
                 .set(&format!("maddpg.critic_afterstate={afterstate}"))
+                .set(&format!("maddpg.critic_layer_norm={layer_norm}"))
                 .set("rate_limiter.min_size_to_sample=2048")
                 .build()
                 .unwrap();
@@ -81,6 +85,8 @@ fn bench(c: &mut Criterion) {
             let flops = update_flops(&a, &q, layout.dims.n_uavs, b, grad_cols);
             let input = if afterstate {
                 "afterstate"
+            } else if layer_norm {
+                "layer_norm"
             } else {
                 critic_input
             };

@@ -533,12 +533,15 @@ impl Mlp {
 
 /// n = (z − μ)/√(σ² + ε) over one row, in place; returns 1/√(σ² + ε). σ² is the biased
 /// variance (1/H Σ (z − μ)²), as in Ba et al. (2016) and PyTorch.
+///
+/// Four vectorised passes; the sums go through [`sum`] and [`dot`], since a serial f32 sum of
+/// each row made the critics' update 1.7× slower.
 fn layer_norm_row(z: &mut [f32]) -> f32 {
     let h = z.len() as f32;
-    let mean = z.iter().sum::<f32>() / h;
-    let var = z.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / h;
-    let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-    z.iter_mut().for_each(|x| *x = (*x - mean) * inv);
+    let mean = sum(z) / h;
+    z.iter_mut().for_each(|x| *x -= mean);
+    let inv = 1.0 / (dot(z, z) / h + LAYER_NORM_EPS).sqrt();
+    z.iter_mut().for_each(|x| *x *= inv);
     inv
 }
 
@@ -546,8 +549,8 @@ fn layer_norm_row(z: &mut [f32]) -> f32 {
 /// Jacobian (μ and σ̂ depend on every z of the row).
 fn layer_norm_backward_row(g: &mut [f32], n: &[f32], inv_std: f32) {
     let h = g.len() as f32;
-    let mean_g = g.iter().sum::<f32>() / h;
-    let mean_gn = g.iter().zip(n).map(|(g, n)| g * n).sum::<f32>() / h;
+    let mean_g = sum(g) / h;
+    let mean_gn = dot(g, n) / h;
     for (g, &n) in g.iter_mut().zip(n) {
         *g = inv_std * (*g - mean_g - n * mean_gn);
     }
@@ -559,6 +562,20 @@ fn dense_one(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     for ((yo, row), &bo) in y.iter_mut().zip(w.chunks_exact(n_in)).zip(b) {
         *yo = bo + dot(row, x);
     }
+}
+
+/// Σ v with eight independent partial sums, as [`dot`].
+fn sum(v: &[f32]) -> f32 {
+    const L: usize = 8;
+    let c = v.chunks_exact(L);
+    let tail: f32 = c.remainder().iter().sum();
+    let mut acc = [0.0f32; L];
+    for x in c {
+        for i in 0..L {
+            acc[i] += x[i];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 /// Eight independent partial sums, so the loop vectorises (and is not one serial add chain).
