@@ -1,8 +1,9 @@
 //! Where QoS-Aware Greedy's lead over KNN-Fixed comes from. Greedy searches on step t's own
 //! channel (SCENARIO.md), whose small-scale fading is redrawn every step; a policy of o_i never
 //! sees it. This probe evaluates Greedy on causal stand-ins (`baselines.greedy_channel`), Greedy
-//! that stops moving at step t₀, and KNN-Fixed refined by a hover-first search, each paired
-//! with Greedy over the same episodes. docs/experiments.md (session 10) has the numbers.
+//! that knows the fading of each UAV's k nearest users only, Greedy that stops moving at step
+//! t₀, and KNN-Fixed refined by a hover-first search, each paired with Greedy over the same
+//! episodes. docs/experiments.md (session 10) has the numbers.
 //!
 //! `cargo run --release -p uavnes-envsim --example greedy_information [EPISODES [SEED [KEY=VALUE…]]]`
 //! (default 15 and evaluation seed 1: the main job's evaluation episodes).
@@ -43,6 +44,43 @@ impl Policy for FrozenGreedy {
                 };
             }
         }
+    }
+}
+
+/// Greedy that knows step t's fading only on each UAV's links to its `k` nearest
+/// sleeping-cell users (what an o_i of k observed users could carry), the mean elsewhere.
+struct NearFadingGreedy {
+    greedy: Greedy,
+    k: usize,
+    links: Links,
+    order: Vec<usize>,
+}
+
+impl Policy for NearFadingGreedy {
+    fn name(&self) -> &str {
+        "greedy, nearest users' fading"
+    }
+
+    fn reset(&mut self, env: &Env, seed: u64) {
+        self.greedy.reset(env, seed);
+    }
+
+    fn act(&mut self, env: &Env, actions: &mut [Action]) {
+        self.links.clone_from(env.links());
+        let n = env.dims.n_uavs;
+        for (i, q) in env.uav_xy_m().iter().enumerate() {
+            let d = |s: usize| {
+                let u = self.links.xy_m[s];
+                (u[0] - q[0]).hypot(u[1] - q[1])
+            };
+            self.order.clear();
+            self.order.extend(0..self.links.len());
+            self.order.sort_by(|&a, &b| d(a).total_cmp(&d(b)));
+            for &s in self.order.iter().skip(self.k) {
+                self.links.fading[s * n + i] = 1.0;
+            }
+        }
+        self.greedy.act_on(env, &self.links, actions);
     }
 }
 
@@ -147,7 +185,7 @@ fn main() {
     let run = |p: &mut dyn Policy, c: &Config| evaluate(c, p, episodes, seed, |_| {});
     let greedy = run(&mut Greedy::new(&c), &c);
     println!(
-        "{:<44} {:>8} {:>16} {:>7} {:>7} {:>9} {:>6}",
+        "{:<48} {:>8} {:>16} {:>7} {:>7} {:>9} {:>6}",
         "policy", "coverage", "vs Greedy (pts)", "t<25", "t≥50", "reward", "kJ"
     );
     let line = |name: &str, e: &PolicyEvaluation| {
@@ -164,7 +202,7 @@ fn main() {
         let s = e.summary();
         let steps = e.coverage_by_step.len();
         println!(
-            "{name:<44} {:>7.1}% {:>+8.1} ± {:>4.1} {:>6.1}% {:>6.1}% {:>9.4} {:>6.1}",
+            "{name:<48} {:>7.1}% {:>+8.1} ± {:>4.1} {:>6.1}% {:>6.1}% {:>9.4} {:>6.1}",
             100.0 * s.coverage.mean,
             d.mean,
             d.ci95,
@@ -182,6 +220,18 @@ fn main() {
     ] {
         let c = config(&[&format!("baselines.greedy_channel={value}")]);
         line(name, &run(&mut Greedy::new(&c), &c));
+    }
+    for k in [5, 10, 20] {
+        let mut p = NearFadingGreedy {
+            greedy: Greedy::new(&c),
+            k,
+            links: Links::default(),
+            order: Vec::new(),
+        };
+        line(
+            &format!("Greedy, fading of each UAV's {k} nearest users"),
+            &run(&mut p, &c),
+        );
     }
     for until in [30, 50, 75] {
         let mut p = FrozenGreedy {

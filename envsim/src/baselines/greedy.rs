@@ -49,9 +49,23 @@ impl Policy for Greedy {
     }
 
     fn act(&mut self, env: &Env, actions: &mut [Action]) {
+        self.take_links(env);
+        self.search(env, actions);
+    }
+}
+
+impl Greedy {
+    /// The search on `links` in place of what `greedy_channel` gives: for probes of what Greedy
+    /// needs to know (`envsim/examples/greedy_information.rs`).
+    pub fn act_on(&mut self, env: &Env, links: &Links, actions: &mut [Action]) {
+        self.links.clone_from(links);
+        self.search(env, actions);
+    }
+
+    /// Hover and the headings, times the power levels, for each UAV in turn, on `self.links`.
+    fn search(&mut self, env: &Env, actions: &mut [Action]) {
         let ch = &env.channel;
         let l = env.limits;
-        self.take_links(env);
         self.powers.clear();
         self.powers.extend_from_slice(env.uav_power_w());
         self.positions.clear();
