@@ -62,6 +62,24 @@ impl Greedy {
         self.search(env, actions);
     }
 
+    /// Puts the links this Greedy searches on into `self.links`.
+    fn take_links(&mut self, env: &Env) {
+        let mean_fading = |links: &mut Links| links.fading.iter_mut().for_each(|f| *f = 1.0);
+        match (self.channel, &mut self.last) {
+            (GreedyChannel::Current, _) => self.links.clone_from(env.links()),
+            (GreedyChannel::MeanFading, _) | (GreedyChannel::Last, None) => {
+                self.links.clone_from(env.links());
+                mean_fading(&mut self.links);
+            }
+            (GreedyChannel::Last, Some(last)) => std::mem::swap(&mut self.links, last),
+        }
+        if self.channel == GreedyChannel::Last {
+            self.last
+                .get_or_insert_with(Links::default)
+                .clone_from(env.links());
+        }
+    }
+
     /// Hover and the headings, times the power levels, for each UAV in turn, on `self.links`.
     fn search(&mut self, env: &Env, actions: &mut [Action]) {
         let ch = &env.channel;
@@ -120,26 +138,6 @@ impl Greedy {
             self.powers[i] = chosen.power_w;
             self.positions[i] = move_uav(&env.layout.area, q, chosen.v_mps, env.dt_s());
             self.links.set_uav_position(ch, i, self.positions[i]);
-        }
-    }
-}
-
-impl Greedy {
-    /// Puts the links this Greedy searches on into `self.links`.
-    fn take_links(&mut self, env: &Env) {
-        let mean_fading = |links: &mut Links| links.fading.iter_mut().for_each(|f| *f = 1.0);
-        match (self.channel, &mut self.last) {
-            (GreedyChannel::Current, _) => self.links.clone_from(env.links()),
-            (GreedyChannel::MeanFading, _) | (GreedyChannel::Last, None) => {
-                self.links.clone_from(env.links());
-                mean_fading(&mut self.links);
-            }
-            (GreedyChannel::Last, Some(last)) => std::mem::swap(&mut self.links, last),
-        }
-        if self.channel == GreedyChannel::Last {
-            self.last
-                .get_or_insert_with(Links::default)
-                .clone_from(env.links());
         }
     }
 }
