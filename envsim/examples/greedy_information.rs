@@ -9,7 +9,7 @@
 //! (default 15 and evaluation seed 1: the main job's evaluation episodes).
 
 use uavnes_envsim::action::{Action, move_uav};
-use uavnes_envsim::baselines::{Greedy, KnnFixed, Policy};
+use uavnes_envsim::baselines::{Greedy, KnnFixed, Policy, candidate_velocity};
 use uavnes_envsim::env::Env;
 use uavnes_envsim::evaluation::{MeanCi, PolicyEvaluation, evaluate};
 use uavnes_envsim::radio::{Coverage, Links};
@@ -35,7 +35,8 @@ impl Policy for FrozenGreedy {
     fn act(&mut self, env: &Env, actions: &mut [Action]) {
         if env.t() < self.until {
             self.greedy.act(env, actions);
-            self.last = actions.to_vec();
+            self.last.clear();
+            self.last.extend_from_slice(actions);
         } else {
             for (a, last) in actions.iter_mut().zip(&self.last) {
                 *a = Action {
@@ -124,12 +125,7 @@ impl Policy for RefinedKnn {
             if v[0].hypot(v[1]) * dt <= 1.0 {
                 let mut best = (0u32, [0.0, 0.0], 0.75);
                 for h in 0..=8u32 {
-                    let v = if h == 0 {
-                        [0.0, 0.0]
-                    } else {
-                        let a = std::f64::consts::TAU * f64::from(h - 1) / 8.0;
-                        [self.speed_mps * a.cos(), self.speed_mps * a.sin()]
-                    };
+                    let v = candidate_velocity(h, 8, self.speed_mps);
                     self.links
                         .set_uav_position(ch, i, move_uav(&env.layout.area, q, v, dt));
                     for &level in &self.levels {

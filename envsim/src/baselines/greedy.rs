@@ -94,12 +94,7 @@ impl Greedy {
             // (covered, progress, −energy), action.
             let mut best: Option<((u32, f64, f64), Action)> = None;
             for h in 0..=self.headings {
-                let v = if h == 0 {
-                    [0.0, 0.0]
-                } else {
-                    let a = std::f64::consts::TAU * f64::from(h - 1) / f64::from(self.headings);
-                    [l.v_max_mps * a.cos(), l.v_max_mps * a.sin()]
-                };
+                let v = candidate_velocity(h, self.headings, l.v_max_mps);
                 let q_new = move_uav(&env.layout.area, q, v, env.dt_s());
                 self.links.set_uav_position(ch, i, q_new);
                 let speed = v[0].hypot(v[1]);
@@ -140,6 +135,16 @@ impl Greedy {
             self.links.set_uav_position(ch, i, self.positions[i]);
         }
     }
+}
+
+/// Greedy's candidate move `h` of `0..=headings`: hover for 0, else `speed_mps` along heading
+/// 2π(h − 1)/headings, m/s.
+pub fn candidate_velocity(h: u32, headings: u32, speed_mps: f64) -> [f64; 2] {
+    if h == 0 {
+        return [0.0, 0.0];
+    }
+    let a = std::f64::consts::TAU * f64::from(h - 1) / f64::from(headings);
+    [speed_mps * a.cos(), speed_mps * a.sin()]
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@ mod knn;
 mod random;
 
 pub use all_on::AllOn;
-pub use greedy::Greedy;
+pub use greedy::{Greedy, candidate_velocity};
 pub use knn::KnnFixed;
 pub use random::RandomPolicy;
 
