@@ -9,7 +9,9 @@
 
 use uavnes_envsim::action::Action;
 use uavnes_envsim::baselines::{KnnFixed, Policy};
-use uavnes_envsim::claim::{Assignment, ClaimRule, MIN_POWER_FRACTION, USERS_AT_FULL_POWER};
+use uavnes_envsim::claim::{
+    Assignment, ClaimRule, MIN_POWER_FRACTION, TeacherPolicy, USERS_AT_FULL_POWER,
+};
 use uavnes_envsim::env::Env;
 use uavnes_envsim::evaluation::evaluate;
 use uavnes_shared::config::ConfigBuilder;
@@ -80,6 +82,44 @@ fn main() {
         "KNN-Fixed (k-means of every sleeping-cell user)",
         &mut KnnFixed::new(&c),
     );
+    for (name, extra) in [
+        (
+            "the teacher T(o_i) (--preset teacher)",
+            &["observation.claim=true", "observation.offset_scale_m=50"][..],
+        ),
+        (
+            "the climb teacher T(o_i) (observation.climb)",
+            &[
+                "observation.claim=true",
+                "observation.offset_scale_m=50",
+                "observation.climb=true",
+            ][..],
+        ),
+    ] {
+        let mut b = ConfigBuilder::new();
+        for kv in std::env::args()
+            .skip(3)
+            .map(|s| s.to_string())
+            .chain(extra.iter().map(|s| s.to_string()))
+        {
+            b = b.set(&kv);
+        }
+        let c = b.build().expect("a valid teacher config");
+        let s = evaluate(
+            &c,
+            &mut TeacherPolicy::from_config(&c).expect("o_i carries the claim"),
+            episodes,
+            seed,
+            |_| {},
+        )
+        .summary();
+        println!(
+            "{name:<66} coverage {:5.1} %  reward/step {:.4}  UAV energy {:5.1} kJ",
+            100.0 * s.coverage.mean,
+            s.reward_per_step.mean,
+            s.uav_energy_j.mean / 1e3
+        );
+    }
     for (name, mut p) in [
         (
             "claim among 4 observed cells by users / distance",

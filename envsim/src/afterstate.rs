@@ -284,7 +284,7 @@ mod tests {
     use uavnes_shared::streams::StreamRng;
 
     fn dims() -> Dims {
-        Dims::with_extensions(3, 21, 150, 5, 2, true)
+        Dims::with_extensions(3, 21, 150, 5, 2, true, false)
     }
 
     /// A joint observation with some user slots, cells and claims empty (all zeros), offsets

@@ -163,4 +163,10 @@ impl ChannelModel {
     pub fn rate_bps(&self, sinr: f64) -> f64 {
         self.bandwidth_hz * sinr.ln_1p() / std::f64::consts::LN_2
     }
+
+    /// The SINR at which [`ChannelModel::rate_bps`] reaches `rate_bps`: 2^(R/B) − 1. A search
+    /// that asks "covered?" many times compares SINRs with it instead of taking logarithms.
+    pub fn sinr_for_rate(&self, rate_bps: f64) -> f64 {
+        (rate_bps * std::f64::consts::LN_2 / self.bandwidth_hz).exp_m1()
+    }
 }

@@ -10,7 +10,7 @@ use crate::layout::{Layout, Xy};
 use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
 use uavnes_shared::Config;
 use uavnes_shared::config::MAX_UAVS;
-use uavnes_shared::dims::{Dims, PER_CLAIM};
+use uavnes_shared::dims::{Dims, PER_CLAIM, PER_CLIMB};
 
 /// How the UAVs share the unserved cells out. Both are computed by every UAV from the same
 /// observed values, so the UAVs agree without talking.
@@ -156,14 +156,18 @@ fn dist(a: Xy, b: Xy) -> f64 {
 /// the claimed target that `observation.claim` appends, flies there at up to v_max, hovers, and
 /// transmits at P = clamp(users / [`USERS_AT_FULL_POWER`], [`MIN_POWER_FRACTION`], 1)·P_max,
 /// in the actor's tanh action space ([`crate::Limits::from_tanh`]). With no claim it hovers at
-/// the least power.
+/// the least power. When o_i also carries the climb's velocity (`observation.climb`), it flies
+/// that instead, at the power the climb assumed (the equal share of the sum power).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClaimTeacher {
-    /// Where the claim starts in o_i (its last [`PER_CLAIM`] values).
+    /// Where the claim starts in o_i (its last [`PER_CLAIM`] values, before the climb's).
     at: usize,
     code: OffsetCode,
     /// v_max·Δt·k: the farthest one decision goes (m), k = `maddpg.action_repeat` steps.
     step_reach_m: f64,
+    /// With `observation.climb`: where its velocity sits in o_i, and the power the climb
+    /// assumed, in tanh units. The teacher then flies the climb's velocity at that power.
+    climb: Option<(usize, f32)>,
 }
 
 /// Users of the claimed cell at which the teacher transmits at P_max (the best of
@@ -176,8 +180,11 @@ impl ClaimTeacher {
     /// None unless o_i carries the claim (`observation.claim`).
     pub fn from_config(c: &Config) -> Option<ClaimTeacher> {
         let dims = Dims::from_config(c);
+        let climb_len = if dims.climb { PER_CLIMB } else { 0 };
+        let power = 2.0 * c.uav.sum_power_fraction - 1.0;
         dims.claim.then(|| ClaimTeacher {
-            at: dims.obs - PER_CLAIM,
+            at: dims.obs - climb_len - PER_CLAIM,
+            climb: dims.climb.then_some((dims.obs - PER_CLIMB, power as f32)),
             code: OffsetCode {
                 half_width_m: Layout::new(&c.layout).half_width_m,
                 offset_scale_m: c.observation.offset_scale_m,
@@ -193,6 +200,9 @@ impl ClaimTeacher {
         if users <= 0.0 {
             return [0.0, 0.0, (2.0 * MIN_POWER_FRACTION - 1.0) as f32];
         }
+        if let Some((at, power)) = self.climb {
+            return [o_i[at], o_i[at + 1], power];
+        }
         let d = self.code.decode((f64::from(c[0]), f64::from(c[1])));
         // The fraction of this decision's reach that lands on the target, at most all of it.
         let s = 1.0 / d[0].hypot(d[1]).max(self.step_reach_m);
@@ -202,5 +212,38 @@ impl ClaimTeacher {
             (d[1] * s) as f32,
             (2.0 * power - 1.0) as f32,
         ]
+    }
+}
+
+/// [`ClaimTeacher`] as a policy: every UAV acts T(o_i) on its own observation. It evaluates the
+/// rule alone, as the actors see it (`examples/local_heuristic.rs`, the climb's test).
+#[derive(Debug, Clone)]
+pub struct TeacherPolicy {
+    teacher: ClaimTeacher,
+    o_i: Vec<f32>,
+}
+
+impl TeacherPolicy {
+    /// None unless o_i carries the claim (`observation.claim`).
+    pub fn from_config(c: &Config) -> Option<TeacherPolicy> {
+        Some(TeacherPolicy {
+            teacher: ClaimTeacher::from_config(c)?,
+            o_i: vec![0.0; Dims::from_config(c).obs],
+        })
+    }
+}
+
+impl crate::baselines::Policy for TeacherPolicy {
+    fn name(&self) -> &str {
+        "teacher"
+    }
+
+    fn reset(&mut self, _env: &crate::env::Env, _seed: u64) {}
+
+    fn act(&mut self, env: &crate::env::Env, actions: &mut [crate::action::Action]) {
+        for (i, a) in actions.iter_mut().enumerate() {
+            env.observation(i, &mut self.o_i);
+            *a = env.limits.from_tanh(self.teacher.action(&self.o_i));
+        }
     }
 }

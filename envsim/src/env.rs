@@ -10,6 +10,7 @@
 use crate::action::{Action, Limits, move_uav};
 use crate::cells::{CellProcess, CellState};
 use crate::channel::ChannelModel;
+use crate::climb::Climb;
 use crate::energy::{GbsPowerModel, UavEnergyModel};
 use crate::layout::{Layout, Xy};
 use crate::observation::View;
@@ -96,6 +97,7 @@ pub struct Env {
     radius_m: f64,
     offset_scale_m: f64,
     claim: bool,
+    climb: Option<Climb>,
     users_cfg: uavnes_shared::config::Users,
     mean_channel: bool,
 
@@ -170,6 +172,7 @@ impl Env {
             radius_m: c.observation.radius_m,
             offset_scale_m: c.observation.offset_scale_m,
             claim: c.observation.claim,
+            climb: c.observation.climb.then(|| Climb::new(c)),
             users_cfg: c.users.clone(),
             mean_channel: false,
             seed: 0,
@@ -519,6 +522,7 @@ impl Env {
             n_slots: self.dims.n_slots,
             n_clusters: self.dims.n_clusters,
             claim: self.claim,
+            climb: self.climb.as_ref(),
             uav_xy_m: &self.uav_xy_m,
             uav_power_w: &self.uav_power_w,
             users_xy_m: &self.users_xy_m,
@@ -586,6 +590,11 @@ impl Env {
     }
     pub fn cell_load(&self) -> &[f64] {
         &self.cell_load
+    }
+    /// P_BS · G_ℓj · 10^(−S/10) of every user j and cell ℓ, user-major M × K, W: the GBS
+    /// interference of eq. 8 before the load weight and the step's Rayleigh fading.
+    pub fn gbs_rx_w(&self) -> &[f64] {
+        &self.gbs_rx_w
     }
     pub fn cell_mode_all_on(&self) -> bool {
         self.cells.mode() == CellMode::AllOn

@@ -12,6 +12,7 @@ pub mod baselines;
 pub mod cells;
 pub mod channel;
 pub mod claim;
+pub mod climb;
 pub mod energy;
 pub mod env;
 pub mod episode_trace;

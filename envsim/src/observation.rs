@@ -3,6 +3,7 @@
 
 use crate::cells::CellState;
 use crate::claim::ClaimRule;
+use crate::climb::Climb;
 use crate::layout::Xy;
 
 /// What observing needs, borrowed from the environment.
@@ -17,6 +18,8 @@ pub struct View<'a> {
     pub n_clusters: usize,
     /// Append the claimed target ([`ClaimRule::OBSERVED`]) to o_i.
     pub claim: bool,
+    /// Append the climb's velocity, computed from the o_i before it.
+    pub climb: Option<&'a Climb>,
     pub uav_xy_m: &'a [Xy],
     pub uav_power_w: &'a [f64],
     pub users_xy_m: &'a [Xy],
@@ -39,9 +42,10 @@ pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
 impl View<'_> {
     /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
     /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not
-    /// covered at the last step / 10) | claimed target (Δx, Δy, users / 10)];
+    /// covered at the last step / 10) | claimed target (Δx, Δy, users / 10) | the climb's
+    /// velocity / v_max];
     /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last part (our extension,
-    /// `observation.clusters` and `observation.claim`, docs/scenario.md) are empty in the paper's
+    /// `observation.clusters`, `observation.claim` and `observation.climb`, docs/scenario.md) are empty in the paper's
     /// o_i: they restate what the cell states, the known layout and the partners' positions
     /// imply, as directions a small network can use.
     pub fn observation(&self, i: usize, out: &mut [f32]) {
@@ -103,6 +107,12 @@ impl View<'_> {
                     put(0.0);
                 }
             }
+        }
+        if let Some(climb) = self.climb {
+            let v = climb.velocity(&out[..at]);
+            let v_max = climb.v_max_mps();
+            out[at] = (v[0] / v_max) as f32;
+            out[at + 1] = (v[1] / v_max) as f32;
         }
     }
 

@@ -54,6 +54,17 @@ proptest! {
         prop_assert!(ch.rate_bps(base) >= 0.0);
     }
 
+    /// The climb's "covered?" compares SINRs with the demand's; that must be the rate's answer.
+    #[test]
+    fn the_sinr_a_rate_needs_inverts_the_rate(rate_mbps in 0.0f64..25.0) {
+        let ch = ChannelModel::new(&cfg());
+        let r = rate_mbps * 1e6;
+        let s = ch.sinr_for_rate(r);
+        prop_assert!((ch.rate_bps(s) - r).abs() <= 1e-9 * r.max(1.0));
+        prop_assert!(ch.rate_bps(s * (1.0 + 1e-9) + 1e-300) >= r);
+        prop_assert!(ch.rate_bps(s * (1.0 - 1e-6)) < r || r == 0.0);
+    }
+
     #[test]
     fn every_user_is_associated_once_and_coverage_is_a_fraction(
         users in prop::collection::vec((-780.0f64..780.0, -720.0f64..720.0), 1..60),

@@ -15,6 +15,8 @@ pub const PER_USER_SLOT: usize = 3;
 pub const PER_CLUSTER: usize = 4;
 /// Values of the claimed target (`observation.claim`): (Δx, Δy, users needing service).
 pub const PER_CLAIM: usize = 3;
+/// Values of the climb's velocity (`observation.climb`): (v_x, v_y) / v_max.
+pub const PER_CLIMB: usize = 2;
 /// Most unserved cells an observation can carry.
 pub const MAX_CLUSTERS: usize = 32;
 
@@ -32,7 +34,9 @@ pub struct Dims {
     pub n_clusters: usize,
     /// o_i ends with the claimed target.
     pub claim: bool,
-    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters (+ 3 with the claim).
+    /// ... and then with the climb's velocity.
+    pub climb: bool,
+    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters (+ 3 with the claim, + 2 with the climb).
     pub obs: usize,
     /// |s| = 4M + K + 3N.
     pub state: usize,
@@ -40,11 +44,11 @@ pub struct Dims {
 
 impl Dims {
     pub fn new(n_uavs: usize, n_cells: usize, n_users: usize, n_slots: usize) -> Dims {
-        Dims::with_extensions(n_uavs, n_cells, n_users, n_slots, 0, false)
+        Dims::with_extensions(n_uavs, n_cells, n_users, n_slots, 0, false, false)
     }
 
-    /// With the observation's extensions beyond the paper: `n_clusters` unserved cells and
-    /// the claimed target.
+    /// With the observation's extensions beyond the paper: `n_clusters` unserved cells, the
+    /// claimed target and the climb's velocity.
     pub fn with_extensions(
         n_uavs: usize,
         n_cells: usize,
@@ -52,6 +56,7 @@ impl Dims {
         n_slots: usize,
         n_clusters: usize,
         claim: bool,
+        climb: bool,
     ) -> Dims {
         Dims {
             n_uavs,
@@ -60,11 +65,13 @@ impl Dims {
             n_slots,
             n_clusters,
             claim,
+            climb,
             obs: PER_UAV * n_uavs
                 + PER_USER_SLOT * n_slots
                 + n_cells
                 + PER_CLUSTER * n_clusters
-                + if claim { PER_CLAIM } else { 0 },
+                + if claim { PER_CLAIM } else { 0 }
+                + if climb { PER_CLIMB } else { 0 },
             state: STATE_PER_USER * n_users + n_cells + PER_UAV * n_uavs,
         }
     }
@@ -77,6 +84,7 @@ impl Dims {
             c.observation.nearest_users as usize,
             c.observation.clusters as usize,
             c.observation.claim,
+            c.observation.climb,
         )
     }
 

@@ -64,6 +64,26 @@ fn every_invalid_field_gives_its_own_error() {
         invalid_fields(&["maddpg.critic_afterstate=true", "reward.shaping=1"]),
         ["maddpg.critic_afterstate"]
     );
+    // The climb works around the claimed target, on joint observations the afterstate does
+    // not move it within.
+    assert_eq!(
+        invalid_fields(&["observation.climb=true"]),
+        ["observation.climb"]
+    );
+    assert_eq!(
+        invalid_fields(&[
+            "observation.claim=true",
+            "observation.climb=true",
+            "maddpg.critic_afterstate=true"
+        ]),
+        ["observation.climb"]
+    );
+    let climb = ConfigBuilder::new()
+        .set("observation.claim=true")
+        .set("observation.climb=true")
+        .build()
+        .unwrap();
+    assert_eq!(Dims::from_config(&climb).obs, 45 + 3 + 2);
     // An n-step window fits in an episode's decisions: T / k = 100 / 4 = 25.
     assert_eq!(invalid_fields(&["maddpg.n_step=0"]), ["maddpg.n_step"]);
     assert_eq!(
@@ -208,6 +228,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         "n_step",
         "greedy_channel",
         "critic_layer_norm",
+        "climb",
     ] {
         assert!(
             !text.lines().any(|l| l.starts_with(&format!("{key} ="))),
@@ -234,6 +255,7 @@ fn options_at_their_defaults_keep_the_fingerprint() {
         &["baselines.greedy_channel=last"],
         &["baselines.greedy_channel=mean_fading"],
         &["maddpg.critic_layer_norm=true"],
+        &["observation.claim=true", "observation.climb=true"],
     ] {
         let mut b = ConfigBuilder::new();
         for s in sets {

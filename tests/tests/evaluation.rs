@@ -527,7 +527,7 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
     assert!(o.stdout.contains("episodes = 10\n"), "{}", o.stdout);
     refused(
         &["config", "show", "--preset", "nope"],
-        "unknown preset `nope` (known: paper, teacher)",
+        "unknown preset `nope` (known: paper, teacher, climb)",
     );
 }
 
@@ -552,5 +552,30 @@ fn the_teacher_preset_turns_on_the_claim_and_the_teacher() {
             "observation.claim=false",
         ],
         "maddpg.teacher_weight",
+    );
+}
+
+#[test]
+fn the_climb_preset_adds_the_climb_to_the_teacher_preset() {
+    let o = ok(&["config", "show", "--preset", "climb"]);
+    for line in [
+        "claim = true\n",
+        "climb = true\n",
+        "offset_scale_m = 50.0\n",
+        "teacher_weight = 5.0\n",
+    ] {
+        assert!(o.stdout.contains(line), "no {line:?} in\n{}", o.stdout);
+    }
+    // The climb works around the claimed target: without it, the run is refused.
+    refused(
+        &[
+            "config",
+            "show",
+            "--preset",
+            "climb",
+            "--set",
+            "observation.claim=false",
+        ],
+        "observation.climb",
     );
 }

@@ -7,9 +7,10 @@ use toml::{Table, Value};
 pub const DEFAULT_TOML: &str = include_str!("default.toml");
 
 /// Named overlays, compiled in like the defaults: `--preset NAME` merges one before any file.
-pub const PRESETS: [(&str, &str); 2] = [
+pub const PRESETS: [(&str, &str); 3] = [
     ("paper", include_str!("presets/paper.toml")),
     ("teacher", include_str!("presets/teacher.toml")),
+    ("climb", include_str!("presets/climb.toml")),
 ];
 
 /// Builds a [`Config`] from the defaults and the user's changes. Only `build` can produce a

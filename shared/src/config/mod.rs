@@ -222,6 +222,10 @@ pub struct Observation {
     /// `claim` module); false: the paper's o_i.
     #[serde(default, skip_serializing_if = "is_default")]
     pub claim: bool,
+    /// Append to o_i the velocity of the expected-coverage climb (envsim's `climb` module), a
+    /// rule of o_i that needs the claim; false: the paper's o_i.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub climb: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -356,6 +356,19 @@ impl Config {
                 "needs offsets linear in the move: set observation.offset_scale_m = 0".into(),
             );
         }
+        if self.observation.climb && !self.observation.claim {
+            c.inconsistent(
+                "observation.climb",
+                "climbs around the claimed target that o_i carries: set observation.claim = true"
+                    .into(),
+            );
+        }
+        if self.observation.climb && m.critic_afterstate {
+            c.inconsistent(
+                "observation.climb",
+                "is not moved by maddpg.critic_afterstate: set one of them to false".into(),
+            );
+        }
         if m.teacher_weight > 0.0 && !self.observation.claim {
             c.inconsistent(
                 "maddpg.teacher_weight",

@@ -1,0 +1,127 @@
+//! The expected-coverage climb (`observation.climb`): what it appends to o_i, how it moves, and
+//! that following it covers more users than the claim rule it starts from.
+
+use rand::{Rng, SeedableRng};
+use uavnes_envsim::Env;
+use uavnes_envsim::action::Action;
+use uavnes_envsim::claim::{ClaimRule, ClaimTeacher, TeacherPolicy};
+use uavnes_envsim::climb::{CLIMB_RADIUS_M, Climb, HEADINGS, SPEEDS_MPS};
+use uavnes_envsim::evaluation::evaluate;
+use uavnes_shared::Config;
+use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::dims::PER_CLIMB;
+use uavnes_shared::streams::StreamRng;
+
+fn config(d0: f64, climb: bool) -> Config {
+    // With d₀ = 50 m (the teacher preset's) also 4 unserved cells before the claim.
+    let clusters = if d0 > 0.0 { 4 } else { 0 };
+    ConfigBuilder::new()
+        .set(&format!("observation.clusters={clusters}"))
+        .set("observation.claim=true")
+        .set(&format!("observation.offset_scale_m={d0}"))
+        .set(&format!("observation.climb={climb}"))
+        .build()
+        .unwrap()
+}
+
+/// o_i ends with the climb's velocity / v_max computed from the o_i before it, which is the
+/// o_i without the climb; far from the claimed target the climb flies there, near it it hovers
+/// or takes one of its candidate moves; the teacher flies it at the sum power's equal share.
+/// Both offset codes, with and without unserved cells in o_i, so the climb's decoding of o_i
+/// is checked too.
+#[test]
+fn the_climb_is_appended_to_o_i_and_moves_as_documented() {
+    for d0 in [0.0, 50.0] {
+        let (c, plain) = (config(d0, true), config(d0, false));
+        let climb = Climb::new(&c);
+        let teacher = ClaimTeacher::from_config(&c).unwrap();
+        let (mut env, mut env_plain) = (Env::new(&c), Env::new(&plain));
+        let n = env.dims.n_uavs;
+        let obs = env.dims.obs;
+        assert_eq!(obs, env_plain.dims.obs + PER_CLIMB);
+        let (mut o, mut o_plain) = (vec![0f32; obs], vec![0f32; obs - PER_CLIMB]);
+        let mut rng = StreamRng::seed_from_u64(5);
+        let (mut flying, mut hovering, mut climbing) = (0, 0, 0);
+        for seed in [3u64, 9] {
+            env.reset(seed);
+            env_plain.reset(seed);
+            loop {
+                for i in 0..n {
+                    env.observation(i, &mut o);
+                    env_plain.observation(i, &mut o_plain);
+                    assert_eq!(o[..obs - PER_CLIMB], o_plain[..], "t {} uav {i}", env.t());
+                    let v = climb.velocity(&o_plain);
+                    let v_max = climb.v_max_mps();
+                    assert_eq!(o[obs - 2], (v[0] / v_max) as f32);
+                    assert_eq!(o[obs - 1], (v[1] / v_max) as f32);
+                    let t = teacher.action(&o);
+                    if let Some(claim) = ClaimRule::OBSERVED.claim(&env.view(), i) {
+                        let power = (f64::from(t[2]) + 1.0) / 2.0 * env.limits.p_max_w;
+                        assert!((power - climb.power_w()).abs() < 1e-6, "{power}");
+                        assert_eq!((t[0], t[1]), (o[obs - 2], o[obs - 1]));
+                        let q = env.uav_xy_m()[i];
+                        let to = claim.target_xy_m;
+                        let d = (to[0] - q[0]).hypot(to[1] - q[1]);
+                        let speed = v[0].hypot(v[1]);
+                        if d > CLIMB_RADIUS_M + 1e-3 {
+                            let dt = env.dt_s();
+                            let want = env
+                                .limits
+                                .clip_velocity([(to[0] - q[0]) / dt, (to[1] - q[1]) / dt]);
+                            let dv = (v[0] - want[0]).hypot(v[1] - want[1]);
+                            assert!(dv < 1e-3, "seed {seed} t {} uav {i}", env.t());
+                            flying += 1;
+                        } else if speed == 0.0 {
+                            hovering += 1;
+                        } else if SPEEDS_MPS.iter().any(|s| (speed - s).abs() < 1e-9) {
+                            climbing += 1;
+                        } else {
+                            // No user seen: it flies onto its target, less than 100 m away.
+                            assert!((speed * env.dt_s() - d).abs() < 1e-3, "{speed} {d}");
+                        }
+                    }
+                }
+                let actions: Vec<Action> = (0..n)
+                    .map(|_| Action {
+                        v_mps: [rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0)],
+                        power_w: rng.random_range(0.1..0.75),
+                    })
+                    .collect();
+                env_plain.step(&actions);
+                if env.step(&actions).done {
+                    break;
+                }
+            }
+        }
+        assert_eq!(HEADINGS, 8);
+        assert!(
+            flying > 50 && hovering > 5 && climbing > 50,
+            "d0 {d0}: flying {flying} hovering {hovering} climbing {climbing}"
+        );
+    }
+}
+
+/// Following the climb from o_i alone covers clearly more than hovering on the claimed cell's
+/// centroid, the rule it starts from (+1.3 points over the main job's 15 evaluation episodes;
+/// docs/experiments.md, session 11). A climb that read the offsets' sign wrong, or counted
+/// the wrong users, loses coverage instead.
+#[test]
+fn the_climb_covers_more_than_the_claim_it_starts_from() {
+    let coverage = |climb: bool| {
+        let c = ConfigBuilder::new()
+            .set("observation.claim=true")
+            .set("observation.offset_scale_m=50")
+            .set(&format!("observation.climb={climb}"))
+            .build()
+            .unwrap();
+        let mut p = TeacherPolicy::from_config(&c).unwrap();
+        evaluate(&c, &mut p, 6, 1, |_| {}).summary().coverage.mean
+    };
+    let (claim, climb) = (coverage(false), coverage(true));
+    assert!(
+        climb > claim + 0.01,
+        "climb {:.2} % against the claim's {:.2} %",
+        100.0 * climb,
+        100.0 * claim
+    );
+}
