@@ -531,51 +531,37 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
     );
 }
 
+/// `--preset teacher` and `--preset climb` turn on what their teachers read from o_i, and a
+/// run without the claim the teacher (and the climb) works from is refused.
 #[test]
-fn the_teacher_preset_turns_on_the_claim_and_the_teacher() {
-    let o = ok(&["config", "show", "--preset", "teacher"]);
-    for line in [
-        "claim = true\n",
-        "offset_scale_m = 50.0\n",
-        "teacher_weight = 5.0\n",
+fn the_teacher_presets_turn_on_what_their_teachers_read() {
+    for (preset, climb, refusal) in [
+        ("teacher", false, "maddpg.teacher_weight"),
+        ("climb", true, "observation.climb"),
     ] {
-        assert!(o.stdout.contains(line), "no {line:?} in\n{}", o.stdout);
+        let o = ok(&["config", "show", "--preset", preset]);
+        for line in [
+            "claim = true\n",
+            "offset_scale_m = 50.0\n",
+            "teacher_weight = 5.0\n",
+        ] {
+            assert!(
+                o.stdout.contains(line),
+                "{preset}: no {line:?} in\n{}",
+                o.stdout
+            );
+        }
+        assert_eq!(o.stdout.contains("climb = true\n"), climb, "{preset}");
+        refused(
+            &[
+                "config",
+                "show",
+                "--preset",
+                preset,
+                "--set",
+                "observation.claim=false",
+            ],
+            refusal,
+        );
     }
-    // The teacher reads the claim from o_i: without it, the run is refused.
-    refused(
-        &[
-            "config",
-            "show",
-            "--preset",
-            "teacher",
-            "--set",
-            "observation.claim=false",
-        ],
-        "maddpg.teacher_weight",
-    );
-}
-
-#[test]
-fn the_climb_preset_adds_the_climb_to_the_teacher_preset() {
-    let o = ok(&["config", "show", "--preset", "climb"]);
-    for line in [
-        "claim = true\n",
-        "climb = true\n",
-        "offset_scale_m = 50.0\n",
-        "teacher_weight = 5.0\n",
-    ] {
-        assert!(o.stdout.contains(line), "no {line:?} in\n{}", o.stdout);
-    }
-    // The climb works around the claimed target: without it, the run is refused.
-    refused(
-        &[
-            "config",
-            "show",
-            "--preset",
-            "climb",
-            "--set",
-            "observation.claim=false",
-        ],
-        "observation.climb",
-    );
 }
