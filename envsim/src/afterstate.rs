@@ -130,9 +130,10 @@ impl Afterstate {
     /// The offset fields of o_j in `ctx`, in their order in o_j.
     fn fields(&self, ctx: &[f32], j: usize) -> ([Field; MAX_FIELDS], usize) {
         let d = self.dims;
-        let users = j * d.obs + PER_UAV * d.n_uavs;
-        let cells = users + PER_USER_SLOT * d.n_slots + d.n_cells;
-        let claim = cells + PER_CLUSTER * d.n_clusters;
+        let parts = d.obs_layout();
+        let users = j * d.obs + parts.users;
+        let cells = j * d.obs + parts.clusters;
+        let claim = j * d.obs + parts.claim;
         let user_slots = (0..d.n_slots).map(|s| {
             let at = users + PER_USER_SLOT * s;
             (

@@ -10,7 +10,7 @@ use crate::layout::{Layout, Xy};
 use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
 use uavnes_shared::Config;
 use uavnes_shared::config::MAX_UAVS;
-use uavnes_shared::dims::{Dims, PER_CLAIM, PER_CLIMB};
+use uavnes_shared::dims::{Dims, PER_CLAIM};
 
 /// How the UAVs share the unserved cells out. Both are computed by every UAV from the same
 /// observed values, so the UAVs agree without talking.
@@ -160,7 +160,7 @@ fn dist(a: Xy, b: Xy) -> f64 {
 /// that instead, at the power the climb assumed (the equal share of the sum power).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ClaimTeacher {
-    /// Where the claim starts in o_i (its last [`PER_CLAIM`] values, before the climb's).
+    /// Where the claim starts in o_i.
     at: usize,
     code: OffsetCode,
     /// v_max·Δt·k: the farthest one decision goes (m), k = `maddpg.action_repeat` steps.
@@ -180,11 +180,11 @@ impl ClaimTeacher {
     /// None unless o_i carries the claim (`observation.claim`).
     pub fn from_config(c: &Config) -> Option<ClaimTeacher> {
         let dims = Dims::from_config(c);
-        let climb_len = if dims.climb { PER_CLIMB } else { 0 };
+        let parts = dims.obs_layout();
         let power = 2.0 * c.uav.sum_power_fraction - 1.0;
         dims.claim.then(|| ClaimTeacher {
-            at: dims.obs - climb_len - PER_CLAIM,
-            climb: dims.climb.then_some((dims.obs - PER_CLIMB, power as f32)),
+            at: parts.claim,
+            climb: dims.climb.then_some((parts.climb, power as f32)),
             code: OffsetCode {
                 half_width_m: Layout::new(&c.layout).half_width_m,
                 offset_scale_m: c.observation.offset_scale_m,

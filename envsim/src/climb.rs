@@ -24,11 +24,11 @@ use crate::action::{Limits, move_uav};
 use crate::cells::CellState;
 use crate::channel::ChannelModel;
 use crate::layout::{Area, Layout, Xy, distance_m};
-use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode};
+use crate::observation::{MAX_SLOTS, OffsetCode};
 use rand::SeedableRng;
 use uavnes_shared::Config;
 use uavnes_shared::config::MAX_UAVS as MAX_UAVS_U32;
-use uavnes_shared::dims::{Dims, PER_CLAIM, PER_CLUSTER, PER_UAV, PER_USER_SLOT};
+use uavnes_shared::dims::{Dims, PER_CLAIM, PER_UAV, PER_USER_SLOT};
 use uavnes_shared::streams::StreamRng;
 
 /// Within this distance of its claimed target a UAV climbs E[C]; beyond it, it flies there (m).
@@ -146,9 +146,10 @@ impl Climb {
         let w = self.code.half_width_m;
         let at = |k: usize| f64::from(o_i[k]);
         let q = [at(0) * w, at(1) * w];
-        let claim =
-            PER_UAV * d.n_uavs + PER_USER_SLOT * d.n_slots + d.n_cells + PER_CLUSTER * d.n_clusters;
-        if at(claim + PER_CLAIM - 1) * CLUSTER_USERS_SCALE <= 0.0 {
+        let parts = d.obs_layout();
+        let claim = parts.claim;
+        // The claim's user count is 0 when the UAV claims no cell.
+        if o_i[claim + PER_CLAIM - 1] <= 0.0 {
             return [0.0, 0.0];
         }
         let to_target = self.code.decode((at(claim), at(claim + 1)));
@@ -166,7 +167,7 @@ impl Climb {
         }; MAX_SLOTS];
         let mut n_seen = 0;
         for s in 0..d.n_slots {
-            let u = PER_UAV * d.n_uavs + PER_USER_SLOT * s;
+            let u = parts.users + PER_USER_SLOT * s;
             if o_i[u..u + PER_USER_SLOT].iter().all(|&v| v == 0.0) {
                 continue;
             }
@@ -208,7 +209,7 @@ impl Climb {
     /// Σ_ℓ active η_ℓ P_BS G_ℓj 10^(−S/10) |h_ℓj|² of eq. 8 per (draw, seen user), η_ℓ = 1.
     fn gbs_interference_w(&self, o_i: &[f32], seen: &[Seen]) -> [f64; DRAWS * MAX_SLOTS] {
         let d = self.dims;
-        let states = PER_UAV * d.n_uavs + PER_USER_SLOT * d.n_slots;
+        let states = d.obs_layout().cell_states;
         let active = |l: usize| o_i[states + l] == CellState::Active.code();
         let (k, sites) = (d.n_cells, self.sites_xy_m.len());
         let mut out = [0.0; DRAWS * MAX_SLOTS];

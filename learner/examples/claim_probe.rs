@@ -40,7 +40,8 @@ fn main() -> anyhow::Result<()> {
     let (mut q_diff, mut g_diff) = (Vec::new(), Vec::new());
     let (mut heading_cos, mut gradient_cos) = (0.0f64, 0.0f64);
     probe::each_probed_state(&mut run, episodes, |run, env, obs, acts, i| {
-        let claim = &obs[(i + 1) * d.obs - PER_CLAIM..(i + 1) * d.obs];
+        let at = i * d.obs + d.obs_layout().claim;
+        let claim = &obs[at..at + PER_CLAIM];
         let offset_m = offset_code.decode((f64::from(claim[0]), f64::from(claim[1])));
         let distance_m = offset_m[0].hypot(offset_m[1]);
         if claim[2] == 0.0 || distance_m < MIN_DISTANCE_M {

@@ -88,6 +88,22 @@ impl Dims {
         )
     }
 
+    /// Where each part of o_i starts.
+    pub fn obs_layout(&self) -> ObsLayout {
+        let users = PER_UAV * self.n_uavs;
+        let cell_states = users + PER_USER_SLOT * self.n_slots;
+        let clusters = cell_states + self.n_cells;
+        let claim = clusters + PER_CLUSTER * self.n_clusters;
+        let climb = claim + if self.claim { PER_CLAIM } else { 0 };
+        ObsLayout {
+            users,
+            cell_states,
+            clusters,
+            claim,
+            climb,
+        }
+    }
+
     /// Width of what a critic sees besides the actions: s, or o_1..o_N.
     pub fn critic_context(&self, kind: CriticInput) -> usize {
         match kind {
@@ -105,6 +121,18 @@ impl Dims {
     pub fn joint_action(&self) -> usize {
         self.n_uavs * ACTION_DIM
     }
+}
+
+/// Where each part of o_i starts, in the order envsim's `View::observation` writes them: own
+/// (x, y, P) at 0, then the partners', the user slots, the cell states, the unserved cells, the
+/// claim and the climb. `claim` and `climb` are where those parts sit when o_i has them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsLayout {
+    pub users: usize,
+    pub cell_states: usize,
+    pub clusters: usize,
+    pub claim: usize,
+    pub climb: usize,
 }
 
 /// Which actor network each UAV acts with: its own (networks 0..N), or the one all share

@@ -1,6 +1,7 @@
 //! Config loading: defaults, files, overrides, and one error per bad field.
 
 use uavnes_shared::config::{ConfigBuilder, ConfigError};
+use uavnes_shared::dims::{PER_CLAIM, PER_CLIMB};
 use uavnes_shared::{Config, Dims};
 
 fn invalid_fields(overrides: &[&str]) -> Vec<String> {
@@ -83,7 +84,23 @@ fn every_invalid_field_gives_its_own_error() {
         .set("observation.climb=true")
         .build()
         .unwrap();
-    assert_eq!(Dims::from_config(&climb).obs, 45 + 3 + 2);
+    let d = Dims::from_config(&climb);
+    assert_eq!(d.obs, 45 + 3 + 2);
+    // The parts of o_i, in the order envsim writes them: 3 + 3·2 own and partner values, 5
+    // user slots of 3, 21 cell states, no unserved cells, the claim (3), the climb (2).
+    let parts = d.obs_layout();
+    assert_eq!(
+        (
+            parts.users,
+            parts.cell_states,
+            parts.clusters,
+            parts.claim,
+            parts.climb
+        ),
+        (9, 24, 45, 45, 48)
+    );
+    assert_eq!(parts.climb + PER_CLIMB, d.obs);
+    assert_eq!(parts.claim + PER_CLAIM, parts.climb);
     // An n-step window fits in an episode's decisions: T / k = 100 / 4 = 25.
     assert_eq!(invalid_fields(&["maddpg.n_step=0"]), ["maddpg.n_step"]);
     assert_eq!(
