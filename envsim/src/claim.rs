@@ -6,6 +6,9 @@
 //! o_i (docs/scenario.md); [`ClaimTeacher`] flies to it, as the teacher of
 //! `maddpg.teacher_weight` and in `examples/local_heuristic.rs`.
 
+use crate::action::Action;
+use crate::baselines::Policy;
+use crate::env::Env;
 use crate::layout::{Layout, Xy};
 use crate::observation::{CLUSTER_USERS_SCALE, MAX_SLOTS, OffsetCode, View};
 use uavnes_shared::Config;
@@ -233,14 +236,14 @@ impl TeacherPolicy {
     }
 }
 
-impl crate::baselines::Policy for TeacherPolicy {
+impl Policy for TeacherPolicy {
     fn name(&self) -> &str {
         "teacher"
     }
 
-    fn reset(&mut self, _env: &crate::env::Env, _seed: u64) {}
+    fn reset(&mut self, _env: &Env, _seed: u64) {}
 
-    fn act(&mut self, env: &crate::env::Env, actions: &mut [crate::action::Action]) {
+    fn act(&mut self, env: &Env, actions: &mut [Action]) {
         for (i, a) in actions.iter_mut().enumerate() {
             env.observation(i, &mut self.o_i);
             *a = env.limits.from_tanh(self.teacher.action(&self.o_i));

@@ -44,10 +44,11 @@ impl View<'_> {
     /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not
     /// covered at the last step / 10) | claimed target (Δx, Δy, users / 10) | the climb's
     /// velocity / v_max];
-    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last part (our extension,
-    /// `observation.clusters`, `observation.claim` and `observation.climb`, docs/scenario.md) are empty in the paper's
-    /// o_i: they restate what the cell states, the known layout and the partners' positions
-    /// imply, as directions a small network can use.
+    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last three parts (our
+    /// extensions `observation.clusters`, `observation.claim` and `observation.climb`,
+    /// docs/scenario.md) are absent from the paper's o_i. The first two restate what the cell
+    /// states, the known layout and the partners' positions imply, as directions a small
+    /// network can use; the climb is a move computed from the o_i before it.
     pub fn observation(&self, i: usize, out: &mut [f32]) {
         let w = self.half_width_m;
         let mut at = 0;
