@@ -10,7 +10,7 @@
 //! docs/experiments.md, session 11). The rule:
 //! - with no claimed cell, hover;
 //! - farther than [`CLIMB_RADIUS_M`] from the claimed target, or seeing no user, fly to it at up
-//!   to v_max (the claim teacher's flight);
+//!   to v_max (the claim teacher's flight, for one step: `maddpg.action_repeat` must be 1);
 //! - within it, take the move among hover and 8 headings at 5, 10 and 20 m/s that covers the
 //!   most observed users, summed over [`DRAWS`] fixed draws of every fading o_i does not carry
 //!   (UAV links' Rician |h̃|², eq. 7; the GBS links' shadowing and Rayleigh |h|²; eq. 8), with
@@ -32,7 +32,8 @@ use uavnes_shared::dims::{Dims, PER_CLAIM, PER_UAV, PER_USER_SLOT};
 use uavnes_shared::streams::StreamRng;
 
 /// Within this distance of its claimed target a UAV climbs E[C]; beyond it, it flies there (m).
-/// 100 m measured best of 100 and 200 m (docs/experiments.md, session 11).
+/// Kept from 60, 100, 150 and 200 m: level with 60 m, better than the other two
+/// (docs/experiments.md, session 11).
 pub const CLIMB_RADIUS_M: f64 = 100.0;
 /// Fading draws the expectation is taken over.
 pub const DRAWS: usize = 16;

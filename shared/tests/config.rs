@@ -79,6 +79,14 @@ fn every_invalid_field_gives_its_own_error() {
         ]),
         ["observation.climb"]
     );
+    assert_eq!(
+        invalid_fields(&[
+            "observation.claim=true",
+            "observation.climb=true",
+            "maddpg.action_repeat=2"
+        ]),
+        ["observation.climb"]
+    );
     let climb = ConfigBuilder::new()
         .set("observation.claim=true")
         .set("observation.climb=true")

@@ -363,6 +363,12 @@ impl Config {
                     .into(),
             );
         }
+        if self.observation.climb && m.action_repeat > 1 {
+            c.inconsistent(
+                "observation.climb",
+                "suggests one step's move, not one held for maddpg.action_repeat steps: set maddpg.action_repeat = 1".into(),
+            );
+        }
         if self.observation.climb && m.critic_afterstate {
             c.inconsistent(
                 "observation.climb",
