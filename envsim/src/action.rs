@@ -20,6 +20,15 @@ pub struct Limits {
 }
 
 impl Limits {
+    /// v_max, P_max and P^max_Σ = `uav.sum_power_fraction`·N·P_max from the config.
+    pub fn from_config(c: &uavnes_shared::Config) -> Limits {
+        Limits {
+            v_max_mps: c.uav.v_max_mps,
+            p_max_w: c.uav.p_max_w,
+            sum_power_cap_w: c.uav.sum_power_fraction * f64::from(c.uav.count) * c.uav.p_max_w,
+        }
+    }
+
     /// Actor output a ∈ [−1, 1]³ → (a_x·v_max, a_y·v_max, (a_P + 1)/2·P_max).
     pub fn from_tanh(&self, a: [f32; 3]) -> Action {
         Action {

@@ -83,11 +83,7 @@ impl Climb {
         let layout = Layout::new(&c.layout);
         let channel = ChannelModel::new(c);
         let dims = Dims::from_config(c);
-        let limits = Limits {
-            v_max_mps: c.uav.v_max_mps,
-            p_max_w: c.uav.p_max_w,
-            sum_power_cap_w: c.uav.sum_power_fraction * f64::from(c.uav.count) * c.uav.p_max_w,
-        };
+        let limits = Limits::from_config(c);
         let (slots, n, k, sites) = (
             dims.n_slots,
             dims.n_uavs,

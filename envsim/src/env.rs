@@ -146,11 +146,7 @@ impl Env {
         let n = c.uav.count as usize;
         let m = c.users.count as usize;
         let k = layout.n_cells();
-        let limits = Limits {
-            v_max_mps: c.uav.v_max_mps,
-            p_max_w: c.uav.p_max_w,
-            sum_power_cap_w: c.uav.sum_power_fraction * n as f64 * c.uav.p_max_w,
-        };
+        let limits = Limits::from_config(c);
         let cells = CellProcess::new(&c.cells, k, layout.sectors_per_site());
         let mut env = Env {
             channel: ChannelModel::new(c),
