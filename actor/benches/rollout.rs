@@ -8,9 +8,9 @@ use std::hint::black_box;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::dims::ACTION_DIM;
-use uavnes_shared::nn::{Head, Mlp, MlpShape, Norm};
+use uavnes_shared::nn::{Head, Mlp, MlpShape};
 use uavnes_shared::streams::{Stream, rng};
-use uavnes_shared::{ActorMap, Config, Dims, RowLayout};
+use uavnes_shared::{Config, Dims, RowLayout};
 
 const ENVS: usize = 2;
 
@@ -22,14 +22,12 @@ fn nets(c: &Config) -> ActorNets {
     let shape = MlpShape {
         sizes,
         head: Head::Tanh,
-        norm: Norm::None,
     };
-    let map = ActorMap::from_config(c);
     let mut r = rng(1, Stream::Init, 0);
-    let params: Vec<f32> = (0..map.n_nets())
+    let params: Vec<f32> = (0..d.n_uavs)
         .flat_map(|_| Mlp::new(shape.clone(), &mut r).params().to_vec())
         .collect();
-    ActorNets::from_flat(&shape, map, &params, 1).unwrap()
+    ActorNets::from_flat(&shape, d.n_uavs, &params, 1).unwrap()
 }
 
 fn benches(c: &mut Criterion) {

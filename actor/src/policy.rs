@@ -1,36 +1,30 @@
-//! The decentralised policies of one actor process: the actor networks, forward only, loaded
-//! from the flat parameters the learner publishes (network after network: one per agent, or
-//! the one all agents share, as the [`ActorMap`] says).
+//! The decentralised policies of one actor process: the actor networks μ_1..μ_N, forward only,
+//! loaded from the flat parameters the learner publishes (network after network).
 
-use uavnes_shared::ActorMap;
 use uavnes_shared::nn::{Mlp, MlpShape, NnError, Scratch};
 
 pub struct ActorNets {
     nets: Vec<Mlp>,
-    map: ActorMap,
-    /// One per agent, so agents that share a network never share a forward's scratch.
-    scratch: Vec<Scratch>,
+    scratch: Scratch,
     version: u64,
 }
 
 impl ActorNets {
-    /// `map.n_nets()` networks of `shape`, parameters from `params` (n_nets × n_params).
+    /// `n_agents` networks of `shape`, parameters from `params` (n_agents × n_params).
     pub fn from_flat(
         shape: &MlpShape,
-        map: ActorMap,
+        n_agents: usize,
         params: &[f32],
         version: u64,
     ) -> Result<ActorNets, NnError> {
-        check_len(shape, map, params)?;
+        check_len(shape, n_agents, params)?;
         let nets = params
             .chunks_exact(shape.n_params())
             .map(|p| Mlp::from_params(shape.clone(), p.to_vec()))
             .collect::<Result<Vec<_>, _>>()?;
-        let scratch = (0..map.n_agents).map(|_| Scratch::new(shape)).collect();
         Ok(ActorNets {
             nets,
-            map,
-            scratch,
+            scratch: Scratch::new(shape),
             version,
         })
     }
@@ -38,7 +32,7 @@ impl ActorNets {
     /// Swaps in new parameters without allocating; refuses a wrong length.
     pub fn set_flat(&mut self, params: &[f32], version: u64) -> Result<(), NnError> {
         let shape = self.nets[0].shape();
-        check_len(shape, self.map, params)?;
+        check_len(shape, self.nets.len(), params)?;
         let per = shape.n_params();
         for (net, p) in self.nets.iter_mut().zip(params.chunks_exact(per)) {
             net.params_mut().copy_from_slice(p);
@@ -52,17 +46,17 @@ impl ActorNets {
     }
 
     pub fn n_agents(&self) -> usize {
-        self.map.n_agents
+        self.nets.len()
     }
 
-    /// a_i = μ_i(o_i) ∈ [−1, 1]³, μ_i the network agent i acts with.
+    /// a_i = μ_i(o_i) ∈ [−1, 1]³.
     pub fn act(&mut self, agent: usize, obs: &[f32], out: &mut [f32]) {
-        self.nets[self.map.net(agent)].forward_one(obs, &mut self.scratch[agent], out);
+        self.nets[agent].forward_one(obs, &mut self.scratch, out);
     }
 }
 
-fn check_len(shape: &MlpShape, map: ActorMap, params: &[f32]) -> Result<(), NnError> {
-    let expected = map.n_params(shape);
+fn check_len(shape: &MlpShape, n_agents: usize, params: &[f32]) -> Result<(), NnError> {
+    let expected = shape.n_params() * n_agents;
     if params.len() != expected {
         return Err(NnError::ParamCount {
             sizes: shape.sizes.clone(),
@@ -74,27 +68,19 @@ fn check_len(shape: &MlpShape, map: ActorMap, params: &[f32]) -> Result<(), NnEr
 }
 
 /// The trained policy as an evaluation `Policy`: each UAV acts on its own observation only
-/// (decentralised execution), deterministically (no noise), and holds each decision for the
-/// `action_repeat` steps it was trained with.
+/// (decentralised execution), deterministically (no noise).
 pub struct Decentralised {
     nets: ActorNets,
     obs: Vec<f32>,
     raw: [f32; 3],
-    action_repeat: u32,
-    held: Vec<uavnes_envsim::Action>,
-    /// Steps since the episode began.
-    t: u32,
 }
 
 impl Decentralised {
-    pub fn new(nets: ActorNets, obs_dim: usize, action_repeat: u32) -> Decentralised {
+    pub fn new(nets: ActorNets, obs_dim: usize) -> Decentralised {
         Decentralised {
-            held: vec![uavnes_envsim::Action::default(); nets.n_agents()],
             nets,
             obs: vec![0.0; obs_dim],
             raw: [0.0; 3],
-            action_repeat: action_repeat.max(1),
-            t: 0,
         }
     }
 }
@@ -104,19 +90,13 @@ impl uavnes_envsim::Policy for Decentralised {
         "maddpg"
     }
 
-    fn reset(&mut self, _env: &uavnes_envsim::Env, _seed: u64) {
-        self.t = 0;
-    }
+    fn reset(&mut self, _env: &uavnes_envsim::Env, _seed: u64) {}
 
     fn act(&mut self, env: &uavnes_envsim::Env, actions: &mut [uavnes_envsim::Action]) {
-        if self.t.is_multiple_of(self.action_repeat) {
-            for (i, a) in self.held.iter_mut().enumerate() {
-                env.observation(i, &mut self.obs);
-                self.nets.act(i, &self.obs, &mut self.raw);
-                *a = env.limits.from_tanh(self.raw);
-            }
+        for (i, a) in actions.iter_mut().enumerate() {
+            env.observation(i, &mut self.obs);
+            self.nets.act(i, &self.obs, &mut self.raw);
+            *a = env.limits.from_tanh(self.raw);
         }
-        self.t += 1;
-        actions.copy_from_slice(&self.held);
     }
 }

@@ -31,19 +31,18 @@ pub struct Rollout {
     actor_id: u32,
     episodes_started: u64,
     explore: bool,
-    /// k env steps per decision and γ, for the row's reward Σ_{j<k} γ^j r_{t+j}.
-    action_repeat: u32,
+    /// γ, for the row's return Σ_{m<n} γ^m r_{t+m} and its bootstrap discount γ^m.
     gamma: f64,
-    /// n decisions per row (`maddpg.n_step`).
+    /// n steps per row (`maddpg.n_step`).
     n_step: usize,
-    /// Per env, the rows of its last decisions still gathering rewards (oldest first), and
-    /// the finished rows not yet handed out (n-step windows: docs/architecture.md).
+    /// Per env, the rows of its last steps still gathering rewards (oldest first), and the
+    /// finished rows not yet handed out (n-step windows: docs/architecture.md).
     open: Vec<VecDeque<Vec<f32>>>,
     ready: Vec<VecDeque<Vec<f32>>>,
     /// Row buffers for reuse, so that a step allocates nothing once warm.
     spare: Vec<Vec<f32>>,
-    /// Each env's last decision's Σ_{j<k} γ^j r_{t+j}, per agent.
-    decision_reward: Vec<Vec<f32>>,
+    /// Each env's last step's rewards r_t, per agent, as f32.
+    step_reward: Vec<Vec<f32>>,
     /// Current s and o_1..o_N of each env, contiguous as in a row.
     state: Vec<Vec<f32>>,
     obs: Vec<Vec<f32>>,
@@ -72,13 +71,12 @@ impl Rollout {
             actor_id,
             episodes_started: 0,
             explore: true,
-            action_repeat: c.maddpg.action_repeat,
             gamma: c.maddpg.gamma,
             n_step: c.maddpg.n_step as usize,
             open: vec![VecDeque::new(); n_envs],
             ready: vec![VecDeque::new(); n_envs],
             spare: Vec::new(),
-            decision_reward: vec![vec![0.0; d.n_uavs]; n_envs],
+            step_reward: vec![vec![0.0; d.n_uavs]; n_envs],
             state: vec![vec![0.0; layout.state.len()]; n_envs],
             obs: vec![vec![0.0; d.n_uavs * d.obs]; n_envs],
             acc: vec![EpisodeAccumulator::default(); n_envs],
@@ -106,11 +104,9 @@ impl Rollout {
         env.observations(&mut self.obs[e]);
     }
 
-    /// Decisions per batch of at most `max_rows` rows: as many as cover the env time of
-    /// `max_rows` single-step rows, so that a batch spans the same steps (and finishes the same
-    /// episodes, at most `MAX_EPISODES_PER_BATCH` on the wire) whatever `maddpg.action_repeat`.
-    pub fn decisions_per_batch(&self, max_rows: usize) -> usize {
-        (max_rows / (self.venv.len() * self.action_repeat as usize)).max(1)
+    /// Steps per batch of at most `max_rows` rows (one row per env per step).
+    pub fn steps_per_batch(&self, max_rows: usize) -> usize {
+        (max_rows / self.venv.len()).max(1)
     }
 
     pub fn n_envs(&self) -> usize {
@@ -126,16 +122,14 @@ impl Rollout {
         self.noise[0].sigma()
     }
 
-    /// Takes one decision in every env, holds it for `maddpg.action_repeat` env steps and writes
-    /// one row per env into `rows` (n_envs × row len, any initial content). Episodes that ended
-    /// are pushed to `finished` and restarted.
+    /// Acts and steps every env once and writes one row per env into `rows` (n_envs × row
+    /// len, any initial content). Episodes that ended are pushed to `finished` and restarted.
     ///
-    /// With `maddpg.n_step` n > 1 the row handed out is the oldest finished one: decision t's
-    /// row is complete n decisions later, and at the episode's end its last n − 1 rows
-    /// complete at once, to be handed out during the next episode's first n − 1 decisions,
-    /// when no row completes. Only the run's first n − 1 decisions find none waiting; each
-    /// then hands out its own one-decision row (the one-step target, γ_row = γ^k), and still
-    /// gets its n-decision row later.
+    /// With `maddpg.n_step` n > 1 the row handed out is the oldest finished one: step t's row
+    /// is complete n steps later, and at the episode's end its last n − 1 rows complete at
+    /// once, to be handed out during the next episode's first n − 1 steps, when no row
+    /// completes. Only the run's first n − 1 steps find none waiting; each then hands out its
+    /// own one-step row (the one-step target, γ_row = γ), and still gets its n-step row later.
     pub fn step(
         &mut self,
         nets: &mut ActorNets,
@@ -173,35 +167,24 @@ impl Rollout {
             row[l.obs.clone()].copy_from_slice(&self.obs[e]);
             self.open[e].push_back(row);
         }
-        // validate.rs: k divides T, so an episode ends only on a decision's last step.
-        let mut discount = 1.0;
-        for j in 0..self.action_repeat {
-            self.venv.step(&self.actions, &mut self.infos);
-            for e in 0..self.venv.len() {
-                let env = self.venv.env(e);
-                for (held, r) in self.decision_reward[e].iter_mut().zip(env.rewards()) {
-                    let before = if j == 0 { 0.0 } else { *held };
-                    *held = before + (discount * *r) as f32;
-                }
-                self.acc[e].add(&self.infos[e]);
-                debug_assert!(!self.infos[e].done || j + 1 == self.action_repeat);
+        self.venv.step(&self.actions, &mut self.infos);
+        for e in 0..self.venv.len() {
+            let env = self.venv.env(e);
+            for (rf, r) in self.step_reward[e].iter_mut().zip(env.rewards()) {
+                *rf = *r as f32;
             }
-            discount *= self.gamma;
+            self.acc[e].add(&self.infos[e]);
         }
-        // γ^k, one decision's discount.
-        let decision_discount = discount;
+        let gamma = self.gamma;
         for e in 0..self.venv.len() {
             let done = self.infos[e].done;
-            // R += γ^{km} R_m: the newest row (m = 0) takes this decision's reward as it is.
+            // R += γ^m r_{t+m}: the newest row (m = 0) takes this step's reward as it is.
             let open = &mut self.open[e];
             let newest = open.len() - 1;
             for (at, row) in open.iter_mut().enumerate() {
                 let m = newest - at;
-                let scale = decision_discount.powi(m as i32);
-                for (r, add) in row[l.reward.clone()]
-                    .iter_mut()
-                    .zip(&self.decision_reward[e])
-                {
+                let scale = gamma.powi(m as i32);
+                for (r, add) in row[l.reward.clone()].iter_mut().zip(&self.step_reward[e]) {
                     *r = if m == 0 {
                         *add
                     } else {
@@ -224,13 +207,7 @@ impl Rollout {
             for _ in 0..complete {
                 let mut row = open.pop_front().expect("a complete row");
                 let span = open.len() + 1;
-                finish_row(
-                    &l,
-                    &mut row,
-                    next,
-                    decision_discount.powi(span as i32),
-                    done,
-                );
+                finish_row(&l, &mut row, next, gamma.powi(span as i32), done);
                 self.ready[e].push_back(row);
             }
             let out = &mut rows[e * l.len..(e + 1) * l.len];
@@ -240,10 +217,10 @@ impl Rollout {
                     self.spare.push(row);
                 }
                 None => {
-                    // The run's first n − 1 decisions: this decision's own one-step row.
-                    let newest = self.open[e].back().expect("this decision's row");
+                    // The run's first n − 1 steps: this step's own one-step row.
+                    let newest = self.open[e].back().expect("this step's row");
                     out.copy_from_slice(newest);
-                    finish_row(&l, out, next, decision_discount, done);
+                    finish_row(&l, out, next, gamma, done);
                 }
             }
             if done {

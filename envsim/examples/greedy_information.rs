@@ -1,6 +1,6 @@
 //! Where QoS-Aware Greedy's lead over KNN-Fixed comes from. Greedy searches on step t's own
 //! channel (SCENARIO.md), whose small-scale fading is redrawn every step; a policy of o_i never
-//! sees it. This probe evaluates Greedy on causal stand-ins (`baselines.greedy_channel`), Greedy
+//! sees it. This probe evaluates Greedy on causal stand-ins (the mean fading, t − 1's links), Greedy
 //! that knows the fading of each UAV's k nearest users only, Greedy that stops moving at step
 //! t₀, KNN-Fixed refined by a hover-first search, and (session 11) causal planners that climb
 //! the expected coverage from KNN-Fixed's centres or the claimed cell, knowing all users or
@@ -23,6 +23,43 @@ use uavnes_envsim::radio::{Coverage, Links};
 use uavnes_shared::Config;
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::streams::StreamRng;
+
+/// Greedy on a causal stand-in for step t's channel: the UAV links' fading at its mean
+/// (`last = false`), or step t − 1's links as last measured (`last = true`; the episode's first
+/// step, which has none, takes the mean fading).
+struct CausalGreedy {
+    greedy: Greedy,
+    last: bool,
+    links: Links,
+    previous: Option<Links>,
+}
+
+impl Policy for CausalGreedy {
+    fn name(&self) -> &str {
+        "causal greedy"
+    }
+
+    fn reset(&mut self, env: &Env, seed: u64) {
+        self.greedy.reset(env, seed);
+        self.previous = None;
+    }
+
+    fn act(&mut self, env: &Env, actions: &mut [Action]) {
+        match self.previous.as_mut().filter(|_| self.last) {
+            Some(previous) => std::mem::swap(&mut self.links, previous),
+            None => {
+                self.links.clone_from(env.links());
+                self.links.fading.iter_mut().for_each(|f| *f = 1.0);
+            }
+        }
+        self.greedy.act_on(env, &self.links, actions);
+        if self.last {
+            self.previous
+                .get_or_insert_with(Links::default)
+                .clone_from(env.links());
+        }
+    }
+}
 
 /// Greedy until step `until`, then hovering where it is at its last power.
 struct FrozenGreedy {
@@ -423,12 +460,17 @@ fn main() {
     };
     line("KNN-Fixed", &run(&mut KnnFixed::new(&c), &c));
     line("Greedy (step t's own channel)", &greedy);
-    for (name, value) in [
-        ("Greedy, UAV fading at its mean", "mean_fading"),
-        ("Greedy, step t − 1's channel", "last"),
+    for (name, last) in [
+        ("Greedy, UAV fading at its mean", false),
+        ("Greedy, step t − 1's channel", true),
     ] {
-        let c = config(&[&format!("baselines.greedy_channel={value}")]);
-        line(name, &run(&mut Greedy::new(&c), &c));
+        let mut p = CausalGreedy {
+            greedy: Greedy::new(&c),
+            last,
+            links: Links::default(),
+            previous: None,
+        };
+        line(name, &run(&mut p, &c));
     }
     for k in [5, 10, 20] {
         let mut p = NearFadingGreedy {

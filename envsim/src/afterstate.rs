@@ -29,17 +29,17 @@
 //! a and its Jacobian a constant per field.
 
 use uavnes_shared::Config;
-use uavnes_shared::dims::{ACTION_DIM, Dims, PER_CLAIM, PER_CLUSTER, PER_UAV, PER_USER_SLOT};
+use uavnes_shared::dims::{ACTION_DIM, Dims, PER_CLAIM, PER_UAV, PER_USER_SLOT};
 
 use crate::layout::Layout;
 use crate::observation::MAX_SLOTS;
 
-/// Most offset fields one o_i carries: user slots, unserved cells and the claimed target.
-const MAX_FIELDS: usize = 2 * MAX_SLOTS + 1;
+/// Most offset fields one o_i carries: user slots and the claimed target.
+const MAX_FIELDS: usize = MAX_SLOTS + 1;
 /// Speed features per agent: ‖a_xy‖, ‖a_xy‖².
 const SPEED_FEATURES: usize = 2;
-/// Closeness scale of unserved cells and the claimed target, in position codes (the area's
-/// width: they can lie anywhere in it).
+/// Closeness scale of the claimed target, in position codes (the area's width: it can lie
+/// anywhere in it).
 const FAR_REACH: f32 = 2.0;
 
 /// One offset field of an o_i: where its (Δx, Δy) sit, its closeness scale, and whether it
@@ -67,10 +67,9 @@ impl Afterstate {
     pub fn from_config(c: &Config) -> Option<Afterstate> {
         c.maddpg.critic_afterstate.then(|| {
             let half_width_m = Layout::new(&c.layout).half_width_m;
-            let decision_s = c.episode.dt_s * f64::from(c.maddpg.action_repeat);
             Afterstate::new(
                 Dims::from_config(c),
-                c.uav.v_max_mps * decision_s / half_width_m,
+                c.uav.v_max_mps * c.episode.dt_s / half_width_m,
                 c.observation.radius_m / half_width_m,
             )
         })
@@ -91,7 +90,7 @@ impl Afterstate {
 
     fn features_per_agent(&self) -> usize {
         let d = self.dims;
-        SPEED_FEATURES + d.n_slots + d.n_clusters + usize::from(d.claim)
+        SPEED_FEATURES + d.n_slots + usize::from(d.claim)
     }
 
     /// Width of the features after the moved joint observation.
@@ -132,7 +131,6 @@ impl Afterstate {
         let d = self.dims;
         let parts = d.obs_layout();
         let users = j * d.obs + parts.users;
-        let cells = j * d.obs + parts.clusters;
         let claim = j * d.obs + parts.claim;
         let user_slots = (0..d.n_slots).map(|s| {
             let at = users + PER_USER_SLOT * s;
@@ -142,17 +140,13 @@ impl Afterstate {
                 ctx[at..at + PER_USER_SLOT].iter().any(|&v| v != 0.0),
             )
         });
-        // An unserved cell and the claim are present when their user count is not 0.
-        let cell_slots = (0..d.n_clusters).map(|k| {
-            let at = cells + PER_CLUSTER * k;
-            (at, FAR_REACH, ctx[at + 2] != 0.0)
-        });
+        // The claim is present when its user count is not 0.
         let target = d
             .claim
             .then(|| (claim, FAR_REACH, ctx[claim + PER_CLAIM - 1] != 0.0));
         let mut out = [Field::default(); MAX_FIELDS];
         let mut n = 0;
-        for (at, reach, occupied) in user_slots.chain(cell_slots).chain(target) {
+        for (at, reach, occupied) in user_slots.chain(target) {
             out[n] = Field {
                 at,
                 reach,
@@ -285,10 +279,10 @@ mod tests {
     use uavnes_shared::streams::StreamRng;
 
     fn dims() -> Dims {
-        Dims::with_extensions(3, 21, 150, 5, 2, true, false)
+        Dims::with_extensions(3, 21, 150, 5, true, false)
     }
 
-    /// A joint observation with some user slots, cells and claims empty (all zeros), offsets
+    /// A joint observation with some user slots and claims empty (all zeros), offsets
     /// small enough that some fall inside the closeness reach.
     fn observation(rng: &mut StreamRng) -> Vec<f32> {
         let d = dims();
@@ -299,10 +293,8 @@ mod tests {
             let users = i * d.obs + PER_UAV * d.n_uavs;
             let last_slot = users + PER_USER_SLOT * (d.n_slots - 1);
             obs[last_slot..last_slot + PER_USER_SLOT].fill(0.0);
-            let cells = users + PER_USER_SLOT * d.n_slots + d.n_cells;
-            obs[cells + PER_CLUSTER + 2] = 0.0;
             if i == 1 {
-                let claim = cells + PER_CLUSTER * d.n_clusters;
+                let claim = users + PER_USER_SLOT * d.n_slots + d.n_cells;
                 obs[claim..claim + PER_CLAIM].fill(0.0);
             }
         }
@@ -325,15 +317,15 @@ mod tests {
             assert!((ctx[at(j, slot) + 1] - raw[at(j, slot) + 1] + 0.1).abs() < 1e-6);
             assert_eq!(ctx[at(j, slot) + 2], 0.6);
         }
-        // In o_1: 4 occupied user slots and one unserved cell shifted by −Δ; the empty slot,
-        // the empty cell and the empty claim stay zero.
+        // In o_1: 4 occupied user slots shifted by −Δ; the empty slot and the empty claim stay
+        // zero.
         let users = d.obs + PER_UAV * d.n_uavs;
         for s in 0..4 {
             let k = users + PER_USER_SLOT * s;
             assert!((ctx[k] - raw[k] + 0.05).abs() < 1e-6);
             assert!((ctx[k + 1] - raw[k + 1] - 0.1).abs() < 1e-6);
         }
-        assert_eq!(moved.len(), 9 + 2 * 4 + 2, "moved fields: {moved:?}");
+        assert_eq!(moved.len(), 9 + 2 * 4, "moved fields: {moved:?}");
         // Back to the raw positions from the afterstate of that action.
         af.act(&mut ctx, 1, &[0.5, -1.0, 0.2], &[0.0, 0.0, 0.0]);
         for k in 0..ctx.len() {

@@ -166,7 +166,7 @@ pub struct ClaimTeacher {
     /// Where the claim starts in o_i.
     at: usize,
     code: OffsetCode,
-    /// v_max·Δt·k: the farthest one decision goes (m), k = `maddpg.action_repeat` steps.
+    /// v_max·Δt: the farthest one step goes (m).
     step_reach_m: f64,
     /// With `observation.climb`: where its velocity sits in o_i, and the power the climb
     /// assumed, in tanh units. The teacher then flies the climb's velocity at that power.
@@ -192,7 +192,7 @@ impl ClaimTeacher {
                 half_width_m: Layout::new(&c.layout).half_width_m,
                 offset_scale_m: c.observation.offset_scale_m,
             },
-            step_reach_m: c.uav.v_max_mps * c.episode.dt_s * f64::from(c.maddpg.action_repeat),
+            step_reach_m: c.uav.v_max_mps * c.episode.dt_s,
         })
     }
 

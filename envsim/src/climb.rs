@@ -10,7 +10,7 @@
 //! docs/experiments.md, session 11). The rule:
 //! - with no claimed cell, hover;
 //! - farther than [`CLIMB_RADIUS_M`] from the claimed target, or seeing no user, fly to it at up
-//!   to v_max (the claim teacher's flight, for one step: `maddpg.action_repeat` must be 1);
+//!   to v_max (the claim teacher's flight, for one step);
 //! - within it, take the move among hover and 8 headings at 5, 10 and 20 m/s that covers the
 //!   most observed users, summed over [`DRAWS`] fixed draws of every fading o_i does not carry
 //!   (UAV links' Rician |h̃|², eq. 7; the GBS links' shadowing and Rayleigh |h|²; eq. 8), with

@@ -19,7 +19,7 @@ use crate::shaping::{self, Shaping};
 use crate::traffic::Traffic;
 use crate::users::{place_users, uniform_in};
 use rand::SeedableRng;
-use uavnes_shared::config::{CellMode, RewardCoverage};
+use uavnes_shared::config::CellMode;
 use uavnes_shared::streams::{StreamRng, mix64};
 use uavnes_shared::{Config, Dims};
 
@@ -86,10 +86,6 @@ pub struct Env {
     start_power_w: f64,
     w_coverage: f64,
     w_energy: f64,
-    /// The coverage term the agents are trained on (`reward.coverage`).
-    trained_coverage: RewardCoverage,
-    /// Scratch for C_{−i}: the powers with one UAV silent.
-    silent_powers_w: Vec<f64>,
     /// `reward.shaping` > 0: the potential-based term added to the trained rewards.
     shaping: Option<Shaping>,
     half_width_m: f64,
@@ -120,13 +116,9 @@ pub struct Env {
     cell_demand_mbps: Vec<f64>,
     cell_load: Vec<f64>,
     needs_service: Vec<bool>,
-    /// Per user: covered at the last step (false at the episode's start).
-    covered_last: Vec<bool>,
-    /// Per cell: the mean position of its users that need service, how many they are, and
-    /// how many of them were not covered at the last step.
+    /// Per cell: the mean position of its users that need service, and how many they are.
     cell_centroid_xy_m: Vec<Xy>,
     cell_unserved: Vec<u32>,
-    cell_uncovered: Vec<u32>,
     links: Links,
     /// Per link user: the GBS interference at its mean (no Rayleigh draw), W, and the mean
     /// demand of its traffic class, bit/s: what the shaping potential sees (empty without it).
@@ -160,8 +152,6 @@ impl Env {
             start_power_w: c.uav.start_power_fraction * c.uav.p_max_w,
             w_coverage: c.reward.w_coverage,
             w_energy: c.reward.w_energy,
-            trained_coverage: c.reward.coverage,
-            silent_powers_w: vec![0.0; n],
             shaping: (c.reward.shaping > 0.0).then(|| Shaping::new(c)),
             half_width_m: layout.half_width_m,
             demand_scale_mbps: c.observation.demand_scale_mbps,
@@ -186,10 +176,8 @@ impl Env {
             cell_demand_mbps: vec![0.0; k],
             cell_load: vec![0.0; k],
             needs_service: Vec::with_capacity(m),
-            covered_last: vec![false; m],
             cell_centroid_xy_m: vec![[0.0; 2]; k],
             cell_unserved: vec![0; k],
-            cell_uncovered: vec![0; k],
             links: Links::default(),
             mean_gbs_interference_w: Vec::with_capacity(m),
             forecast_demand_bps: Vec::with_capacity(m),
@@ -270,8 +258,6 @@ impl Env {
             self.uav_power_w[i] = self.start_power_w;
         }
         self.rng_fading = sub_rng(seed, EpisodeStream::Fading);
-        self.covered_last.clear();
-        self.covered_last.resize(m, false);
         self.refresh();
         self.shape(true);
     }
@@ -306,8 +292,6 @@ impl Env {
         self.cells.set_states(&s.cell_states);
         self.uav_xy_m.clone_from(&s.uav_xy_m);
         self.uav_power_w.clone_from(&s.uav_power_w);
-        self.covered_last.clear();
-        self.covered_last.resize(m, false);
         self.refresh();
         self.shape(true);
     }
@@ -337,7 +321,6 @@ impl Env {
             .iter_mut()
             .for_each(|c| *c = [0.0; 2]);
         self.cell_unserved.iter_mut().for_each(|c| *c = 0);
-        self.cell_uncovered.iter_mut().for_each(|c| *c = 0);
         for j in 0..self.users_xy_m.len() {
             let home = self.home_cell[j];
             let needs = !states[home].is_active();
@@ -347,7 +330,6 @@ impl Env {
             }
             let u = self.users_xy_m[j];
             self.cell_unserved[home] += 1;
-            self.cell_uncovered[home] += u32::from(!self.covered_last[j]);
             let c = &mut self.cell_centroid_xy_m[home];
             c[0] += u[0];
             c[1] += u[1];
@@ -427,16 +409,7 @@ impl Env {
             let r19 = self.w_coverage * self.c_per_uav[i] - energy_term;
             info.mean_reward += r19 / n as f64;
             info.uav_energy_j += e;
-            let trained = match self.trained_coverage {
-                RewardCoverage::Own => self.c_per_uav[i],
-                RewardCoverage::Team => info.coverage,
-                RewardCoverage::Difference => info.coverage - self.coverage_without(i, s),
-            };
-            self.rewards[i] = self.w_coverage * trained - energy_term;
-        }
-        self.covered_last.iter_mut().for_each(|c| *c = false);
-        for (&j, &c) in self.links.users.iter().zip(&self.coverage.covered) {
-            self.covered_last[j as usize] = c;
+            self.rewards[i] = r19;
         }
         let (gbs, all_on) = self.gbs_energy_j();
         info.gbs_energy_j = gbs;
@@ -454,16 +427,6 @@ impl Env {
         self.refresh();
         self.shape(false);
         info
-    }
-
-    /// C_{−i}(t): the fleet's coverage of this step had UAV `i` been silent.
-    fn coverage_without(&mut self, i: usize, sleeping: usize) -> f64 {
-        self.silent_powers_w.copy_from_slice(&self.uav_power_w);
-        self.silent_powers_w[i] = 0.0;
-        let covered = self
-            .links
-            .covered_without(&self.channel, &self.silent_powers_w, i);
-        coverage_fraction(covered, sleeping)
     }
 
     /// With `reward.shaping`, the potentials of the state just reached: those of an episode's
@@ -516,7 +479,6 @@ impl Env {
             radius_m: self.radius_m,
             offset_scale_m: self.offset_scale_m,
             n_slots: self.dims.n_slots,
-            n_clusters: self.dims.n_clusters,
             claim: self.claim,
             climb: self.climb.as_ref(),
             uav_xy_m: &self.uav_xy_m,
@@ -527,7 +489,6 @@ impl Env {
             cell_states: self.cells.states(),
             cell_centroid_xy_m: &self.cell_centroid_xy_m,
             cell_unserved: &self.cell_unserved,
-            cell_uncovered: &self.cell_uncovered,
         }
     }
 
@@ -618,8 +579,7 @@ impl Env {
     pub fn coverage(&self) -> &Coverage {
         &self.coverage
     }
-    /// The reward each agent is trained on at the last step: eq. 19's r_i, or with
-    /// `reward.coverage = "team"` the fleet's coverage C(t) in place of C_i(t); with
+    /// The reward each agent is trained on at the last step: eq. 19's r_i; with
     /// `reward.shaping`, plus γΦ_i(s') − Φ_i(s) (`shaping`).
     pub fn rewards(&self) -> &[f64] {
         &self.rewards

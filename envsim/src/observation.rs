@@ -15,7 +15,6 @@ pub struct View<'a> {
     /// d₀ of [`View::offset`]; 0: Δ / half-width.
     pub offset_scale_m: f64,
     pub n_slots: usize,
-    pub n_clusters: usize,
     /// Append the claimed target ([`ClaimRule::OBSERVED`]) to o_i.
     pub claim: bool,
     /// Append the climb's velocity, computed from the o_i before it.
@@ -29,26 +28,21 @@ pub struct View<'a> {
     /// Per cell: mean position of its users needing service (m) and their number.
     pub cell_centroid_xy_m: &'a [Xy],
     pub cell_unserved: &'a [u32],
-    /// Per cell: how many of those users were not covered at the last step.
-    pub cell_uncovered: &'a [u32],
 }
 
-/// Users per unit of an observed cluster's count (the count is divided by this).
+/// Users per unit of an observed cell's count of users (the count is divided by this).
 pub const CLUSTER_USERS_SCALE: f64 = 10.0;
 
-/// Most observed user slots (and unserved cells) supported without allocation.
-pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_CLUSTERS;
+/// Most observed user slots (and nearest cells) supported without allocation.
+pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_SLOTS;
 
 impl View<'_> {
     /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
-    /// (Δx, Δy, R_req) | cell states | nearest unserved cells (Δx, Δy, users / 10, users not
-    /// covered at the last step / 10) | claimed target (Δx, Δy, users / 10) | the climb's
+    /// (Δx, Δy, R_req) | cell states | claimed target (Δx, Δy, users / 10) | the climb's
     /// velocity / v_max];
-    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last three parts (our
-    /// extensions `observation.clusters`, `observation.claim` and `observation.climb`,
-    /// docs/scenario.md) are absent from the paper's o_i. The first two restate what the cell
-    /// states, the known layout and the partners' positions imply, as directions a small
-    /// network can use; the climb is a move computed from the o_i before it.
+    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last two parts (our
+    /// extensions `observation.claim` and `observation.climb`, docs/scenario.md) are absent
+    /// from the paper's o_i.
     pub fn observation(&self, i: usize, out: &mut [f32]) {
         let w = self.half_width_m;
         let mut at = 0;
@@ -79,20 +73,6 @@ impl View<'_> {
         }
         for s in self.cell_states {
             put(f64::from(s.code()));
-        }
-        let (nearest, n) = self.nearest_clusters(q);
-        for &(_, k) in &nearest[..n] {
-            let (dx, dy) = self.offset(q, self.cell_centroid_xy_m[k]);
-            put(dx);
-            put(dy);
-            put(f64::from(self.cell_unserved[k]) / CLUSTER_USERS_SCALE);
-            put(f64::from(self.cell_uncovered[k]) / CLUSTER_USERS_SCALE);
-        }
-        for _ in n..self.n_clusters {
-            put(0.0);
-            put(0.0);
-            put(0.0);
-            put(0.0);
         }
         if self.claim {
             match ClaimRule::OBSERVED.claim(self, i) {
@@ -130,13 +110,8 @@ impl View<'_> {
         .encode([p[0] - q[0], p[1] - q[1]])
     }
 
-    /// The `n_clusters` cells with users needing service nearest to `q` (by their users' mean
+    /// The `k` cells with users needing service nearest to `q` (by their users' mean
     /// position), ascending distance, ties to the lower cell index.
-    pub fn nearest_clusters(&self, q: Xy) -> ([(f64, usize); MAX_SLOTS], usize) {
-        self.nearest_clusters_k(q, self.n_clusters)
-    }
-
-    /// [`View::nearest_clusters`] for `k` cells.
     pub fn nearest_clusters_k(&self, q: Xy, k: usize) -> ([(f64, usize); MAX_SLOTS], usize) {
         let candidates = self
             .cell_centroid_xy_m

@@ -108,7 +108,7 @@ impl Links {
         out.covered_per_uav.clear();
         out.covered_per_uav.resize(self.n_uavs, 0);
         for s in 0..self.users.len() {
-            let (best, best_sinr) = self.best_uav(ch, powers_w, s, None);
+            let (best, best_sinr) = self.best_uav(ch, powers_w, s);
             let rate = ch.rate_bps(best_sinr);
             let covered = rate >= self.demand_bps[s];
             out.uav_of.push(best as u8);
@@ -120,29 +120,11 @@ impl Links {
         }
     }
 
-    /// Users covered with UAV `silent` switched off: neither serving nor interfering, so
-    /// C_{−i} = this / S. `powers_w` must hold 0 for `silent` (the caller's copy).
-    pub fn covered_without(&self, ch: &ChannelModel, powers_w: &[f64], silent: usize) -> u32 {
-        debug_assert_eq!(powers_w[silent], 0.0);
-        (0..self.users.len())
-            .map(|s| {
-                let (_, sinr) = self.best_uav(ch, powers_w, s, Some(silent));
-                u32::from(ch.rate_bps(sinr) >= self.demand_bps[s])
-            })
-            .sum()
-    }
-
-    /// The association of eq. 9: user `s`'s UAV of highest SINR and that SINR (ties to the
-    /// lower index), `skip` left out; (0, −∞) when no UAV is left.
-    fn best_uav(
-        &self,
-        ch: &ChannelModel,
-        powers_w: &[f64],
-        s: usize,
-        skip: Option<usize>,
-    ) -> (usize, f64) {
+    /// The association of eq. 10: user `s`'s UAV of highest SINR and that SINR (ties to the
+    /// lower index).
+    fn best_uav(&self, ch: &ChannelModel, powers_w: &[f64], s: usize) -> (usize, f64) {
         let mut best = (0, f64::NEG_INFINITY);
-        for i in (0..self.n_uavs).filter(|&i| Some(i) != skip) {
+        for i in 0..self.n_uavs {
             let g = self.sinr(ch, powers_w, s, i);
             if g > best.1 {
                 best = (i, g);

@@ -10,8 +10,7 @@
 //! return through many bootstraps (docs/experiments.md, "critic_probe").
 //!
 //! Φ_i(s) = β ω1 ĉ_i(s) / (1 − γ): the discounted coverage term agent i would earn if the
-//! fleet held its positions and powers. ĉ_i estimates the coverage term agent i is trained on
-//! (`reward.coverage`: eq. 19's C_i, the fleet's C, or C − C_{−i}) under the mean channel and
+//! fleet held its positions and powers. ĉ_i estimates eq. 19's C_i under the mean channel and
 //! the users' mean demands:
 //! - association to the UAV of best mean SINR (eq. 8 with |h̃|² = 1 and the GBS interference
 //!   at its mean, no Rayleigh draw);
@@ -24,7 +23,6 @@
 use crate::channel::ChannelModel;
 use crate::layout::{Xy, distance_m};
 use uavnes_shared::Config;
-use uavnes_shared::config::RewardCoverage;
 
 /// The shaping of one environment: β, γ, τ and the potentials of the current state.
 #[derive(Debug, Clone)]
@@ -33,14 +31,11 @@ pub struct Shaping {
     scale: f64,
     gamma: f64,
     margin: f64,
-    /// Which coverage ĉ_i estimates: the one the agents are trained on.
-    coverage: RewardCoverage,
     /// ĉ_i of the current state.
     c_hat: Vec<f64>,
     /// ĉ_i of the state just reached, until it becomes the current one.
     c_next: Vec<f64>,
-    /// Scratch: the soft coverage per UAV of one pass, and one user's mean-channel gains.
-    per_uav: Vec<f64>,
+    /// Scratch: one user's mean-channel gains.
     gains: Vec<f64>,
 }
 
@@ -68,10 +63,8 @@ impl Shaping {
             scale: r.shaping * r.w_coverage / (1.0 - c.maddpg.gamma),
             gamma: c.maddpg.gamma,
             margin: r.shaping_margin,
-            coverage: r.coverage,
             c_hat: vec![0.0; n],
             c_next: vec![0.0; n],
-            per_uav: vec![0.0; n],
             gains: vec![0.0; n],
         }
     }
@@ -96,67 +89,46 @@ impl Shaping {
         std::mem::swap(&mut self.c_hat, &mut self.c_next);
     }
 
-    /// ĉ_i of the state `users` and `fleet` describe into `c_next`: the soft version of the
-    /// coverage term agent i is trained on (`reward.coverage`): C_i, C, or C − C_{−i}.
+    /// ĉ_i of the state `users` and `fleet` describe into `c_next`: the soft version of C_i.
     fn estimate_next(&mut self, ch: &ChannelModel, users: &Users, fleet: &Fleet) {
-        let Shaping {
-            margin,
-            coverage,
-            c_next,
-            per_uav,
-            gains,
-            ..
-        } = self;
-        expected_coverage(ch, users, fleet, *margin, None, gains, per_uav);
-        let total: f64 = per_uav.iter().sum();
-        match coverage {
-            RewardCoverage::Own => c_next.copy_from_slice(per_uav),
-            RewardCoverage::Team => c_next.iter_mut().for_each(|c| *c = total),
-            RewardCoverage::Difference => {
-                for (i, c) in c_next.iter_mut().enumerate() {
-                    expected_coverage(ch, users, fleet, *margin, Some(i), gains, per_uav);
-                    *c = total - per_uav.iter().sum::<f64>();
-                }
-            }
-        }
+        expected_coverage(
+            ch,
+            users,
+            fleet,
+            self.margin,
+            &mut self.gains,
+            &mut self.c_next,
+        );
     }
 }
 
 /// ĉ_i for every UAV into `out` (len N): the mean-channel, mean-demand, soft-QoS version of
-/// eq. 19's C_i, with UAV `silent` (if any) neither serving nor interfering. Σ_i ĉ_i ≤ 1; all
-/// zero when no user needs service. `gains` is scratch (len N).
+/// eq. 19's C_i. Σ_i ĉ_i ≤ 1; all zero when no user needs service. `gains` is scratch (len N).
 pub fn expected_coverage(
     ch: &ChannelModel,
     users: &Users,
     fleet: &Fleet,
     margin: f64,
-    silent: Option<usize>,
     gains: &mut [f64],
     out: &mut [f64],
 ) {
     out.iter_mut().for_each(|c| *c = 0.0);
     let s = users.xy_m.len();
     let n = fleet.xy_m.len();
-    if s == 0 || (n == 1 && silent.is_some()) {
+    if s == 0 {
         return;
     }
     for u in 0..s {
         let mut received = 0.0;
         for i in 0..n {
-            gains[i] = if Some(i) == silent {
-                0.0
-            } else {
-                fleet.powers_w[i] * ch.a2g_gain_lin(distance_m(fleet.xy_m[i], users.xy_m[u]))
-            };
+            gains[i] =
+                fleet.powers_w[i] * ch.a2g_gain_lin(distance_m(fleet.xy_m[i], users.xy_m[u]));
             received += gains[i];
         }
         // Eq. 8 at |h̃|² = 1: the best UAV has the largest P_i w_ij, whatever the others send.
-        let (best, own) =
-            (0..n)
-                .filter(|&i| Some(i) != silent)
-                .fold((0, f64::NEG_INFINITY), |(b, g), i| {
-                    if gains[i] > g { (i, gains[i]) } else { (b, g) }
-                });
+        let (best, own) = (0..n).fold((0, f64::NEG_INFINITY), |(b, g), i| {
+            if gains[i] > g { (i, gains[i]) } else { (b, g) }
+        });
         let sinr = own / (ch.noise_w + received - own + users.gbs_interference_w[u]);
         let log_margin = (ch.rate_bps(sinr) / users.demand_bps[u]).ln();
         out[best] += logistic(log_margin / margin);
@@ -178,7 +150,7 @@ mod tests {
     }
 
     /// Five users around (0, 0) with 2 Mbit/s each, no GBS interference.
-    fn run(ch: &ChannelModel, uavs: &[Xy], powers_w: &[f64], silent: Option<usize>) -> Vec<f64> {
+    fn run(ch: &ChannelModel, uavs: &[Xy], powers_w: &[f64]) -> Vec<f64> {
         let xy: Vec<Xy> = (0..5).map(|k| [10.0 * k as f64, -5.0 * k as f64]).collect();
         let users = Users {
             xy_m: &xy,
@@ -191,7 +163,7 @@ mod tests {
         };
         let mut gains = vec![0.0; uavs.len()];
         let mut out = vec![f64::NAN; uavs.len()];
-        expected_coverage(ch, &users, &fleet, 0.5, silent, &mut gains, &mut out);
+        expected_coverage(ch, &users, &fleet, 0.5, &mut gains, &mut out);
         out
     }
 
@@ -200,7 +172,7 @@ mod tests {
         let ch = channel();
         let mut last = 0.0;
         for d in [3000.0, 1500.0, 800.0, 400.0, 200.0, 0.0] {
-            let c = run(&ch, &[[d, 0.0], [5000.0, 5000.0]], &[1.0, 1.0], None);
+            let c = run(&ch, &[[d, 0.0], [5000.0, 5000.0]], &[1.0, 1.0]);
             assert!(c[0] > last, "ĉ_0 {} at {d} m after {last}", c[0]);
             assert!(c.iter().all(|v| (0.0..=1.0).contains(v)));
             assert!(c.iter().sum::<f64>() <= 1.0 + 1e-12);
@@ -208,19 +180,14 @@ mod tests {
         }
         assert!(last > 0.9, "a UAV above its users: ĉ_0 = {last}");
         // Two UAVs over the same users share them and interfere: together below one alone.
-        let both = run(&ch, &[[0.0, 0.0], [30.0, 0.0]], &[1.0, 1.0], None);
+        let both = run(&ch, &[[0.0, 0.0], [30.0, 0.0]], &[1.0, 1.0]);
         assert!(both.iter().sum::<f64>() < last);
     }
 
     #[test]
-    fn a_silent_uav_serves_no_one_and_stops_interfering() {
+    fn no_user_needing_service_gives_no_potential() {
         let ch = channel();
         let uavs = [[0.0, 0.0], [40.0, 0.0]];
-        let all = run(&ch, &uavs, &[1.0, 1.0], None);
-        let quiet = run(&ch, &uavs, &[1.0, 1.0], Some(1));
-        assert_eq!(quiet[1], 0.0);
-        assert!(quiet[0] > all[0], "{} vs {}", quiet[0], all[0]);
-        assert_eq!(run(&ch, &uavs[..1], &[1.0], Some(0)), vec![0.0]);
         let none = Users {
             xy_m: &[],
             demand_bps: &[],
@@ -231,7 +198,7 @@ mod tests {
             powers_w: &[1.0, 1.0],
         };
         let mut out = [f64::NAN; 2];
-        expected_coverage(&ch, &none, &fleet, 0.5, None, &mut [0.0; 2], &mut out);
+        expected_coverage(&ch, &none, &fleet, 0.5, &mut [0.0; 2], &mut out);
         assert_eq!(out, [0.0, 0.0]);
     }
 }

@@ -13,10 +13,7 @@ use uavnes_shared::dims::PER_CLIMB;
 use uavnes_shared::streams::StreamRng;
 
 fn config(d0: f64, climb: bool) -> Config {
-    // With d₀ = 50 m (the teacher preset's) also 4 unserved cells before the claim.
-    let clusters = if d0 > 0.0 { 4 } else { 0 };
     ConfigBuilder::new()
-        .set(&format!("observation.clusters={clusters}"))
         .set("observation.claim=true")
         .set(&format!("observation.offset_scale_m={d0}"))
         .set(&format!("observation.climb={climb}"))
@@ -27,8 +24,7 @@ fn config(d0: f64, climb: bool) -> Config {
 /// o_i ends with the climb's velocity / v_max computed from the o_i before it, which is the
 /// o_i without the climb; far from the claimed target the climb flies there, near it it hovers
 /// or takes one of its candidate moves; the teacher flies it at the sum power's equal share.
-/// Both offset codes, with and without unserved cells in o_i, so the climb's decoding of o_i
-/// is checked too.
+/// Both offset codes, so the climb's decoding of o_i is checked too.
 #[test]
 fn the_climb_is_appended_to_o_i_and_moves_as_documented() {
     for d0 in [0.0, 50.0] {

@@ -26,17 +26,13 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn step_and_observe_do_not_allocate() {
-    // With the unserved-cell part, the claim and the climb of o_i, the difference reward and its
-    // shaping potential too, whatever the default.
+    // With the claim and the climb of o_i and the shaping potential too, whatever the default.
     let c = uavnes_shared::config::ConfigBuilder::new()
-        .set("observation.clusters=4")
         .set("observation.claim=true")
         .set("observation.climb=true")
-        .set("reward.coverage=\"difference\"")
         .set("reward.shaping=1")
         .build()
         .unwrap();
-    assert_eq!(c.observation.clusters, 4);
     assert!(c.observation.claim && c.observation.climb && c.reward.shaping == 1.0);
     let mut env = Env::new(&c);
     let mut obs = vec![0f32; env.dims.obs * env.dims.n_uavs];

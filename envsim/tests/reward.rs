@@ -1,62 +1,7 @@
-//! The reward the critics learn (`reward.coverage`) against eq. 19, which evaluation reports.
+//! The reward the critics learn against eq. 19, which evaluation reports.
 
 use uavnes_envsim::{Action, Env, baselines};
 use uavnes_shared::config::ConfigBuilder;
-
-fn env(coverage: &str) -> Env {
-    let c = ConfigBuilder::new()
-        .set(&format!("reward.coverage=\"{coverage}\""))
-        .build()
-        .unwrap();
-    Env::new(&c)
-}
-
-#[test]
-fn team_reward_is_fleet_coverage_minus_own_energy_and_eq19_is_still_reported() {
-    let (mut own, mut team) = (env("own"), env("team"));
-    let c = ConfigBuilder::new().build().unwrap();
-    let w1 = c.reward.w_coverage;
-    assert!(c.reward.w_energy > 0.0, "the energy term is exercised");
-    let mut policy = baselines::by_name("random", &c).unwrap();
-    let mut actions = vec![Action::default(); own.dims.n_uavs];
-    let mut differed = 0;
-    for seed in [5u64, 8] {
-        own.reset(seed);
-        team.reset(seed);
-        policy.reset(&own, seed);
-        loop {
-            policy.act(&own, &mut actions);
-            let a = own.step(&actions);
-            let b = team.step(&actions);
-            assert_eq!(
-                a.mean_reward.to_bits(),
-                b.mean_reward.to_bits(),
-                "eq. 19 reported"
-            );
-            assert_eq!(a.coverage.to_bits(), b.coverage.to_bits());
-            let n = own.dims.n_uavs as f64;
-            let mean_own: f64 = own.rewards().iter().sum::<f64>() / n;
-            assert!((mean_own - a.mean_reward).abs() < 1e-12, "own = eq. 19");
-            for i in 0..own.dims.n_uavs {
-                // Energy term of UAV i, recovered from eq. 19: ω2 E_i / E_max = ω1 C_i − r_i.
-                let energy = w1 * own.c_per_uav()[i] - own.rewards()[i];
-                assert!(energy >= 0.0);
-                let want = w1 * a.coverage - energy;
-                assert!((team.rewards()[i] - want).abs() < 1e-12, "team r_{i}");
-                if (team.rewards()[i] - own.rewards()[i]).abs() > 1e-9 {
-                    differed += 1;
-                }
-            }
-            if a.done {
-                break;
-            }
-        }
-    }
-    assert!(
-        differed > 50,
-        "team and own rewards differed only {differed} times"
-    );
-}
 
 fn env_with(sets: &[&str]) -> Env {
     let mut b = ConfigBuilder::new();
@@ -66,67 +11,42 @@ fn env_with(sets: &[&str]) -> Env {
     Env::new(&b.build().unwrap())
 }
 
-/// The difference reward against C_{−i} measured directly: the same episode (same fading,
-/// which no action changes) stepped with UAV i's power at 0.
+/// r_i = ω1 C_i − ω2 E_i / E_max, and the step's mean reward is their mean.
 #[test]
-fn difference_reward_is_the_coverage_the_uav_adds_to_the_fleet() {
-    let mut diff = env_with(&["reward.coverage=\"difference\""]);
-    let mut own = env("own");
-    let n = own.dims.n_uavs;
-    let mut silent: Vec<Env> = (0..n).map(|_| env("own")).collect();
-    let w1 = ConfigBuilder::new().build().unwrap().reward.w_coverage;
-    let p = 0.5 * own.limits.p_max_w; // Σ P under the cap, so silencing one rescales no other
-    let (mut positive, mut below_own) = (0, 0);
-    for seed in [3u64, 11] {
-        diff.reset(seed);
-        own.reset(seed);
-        silent.iter_mut().for_each(|e| e.reset(seed));
-        for t in 0..own.steps() {
-            let turn = f64::from(t) * 0.3 + seed as f64;
-            let actions: Vec<Action> = (0..n)
-                .map(|i| Action {
-                    v_mps: [
-                        15.0 * (turn + i as f64).cos(),
-                        15.0 * (turn + i as f64).sin(),
-                    ],
-                    power_w: p,
-                })
-                .collect();
-            let d = diff.step(&actions);
-            let o = own.step(&actions);
-            assert_eq!(d, o, "the reward changes nothing the environment does");
-            for i in 0..n {
-                let mut quiet = actions.clone();
-                quiet[i].power_w = 0.0;
-                let without = silent[i].step(&quiet).coverage;
-                // Same speed and power in `diff` and `own`: the energy terms are equal.
-                let energy = w1 * own.c_per_uav()[i] - own.rewards()[i];
-                let want = w1 * (d.coverage - without) - energy;
-                assert!(
-                    (diff.rewards()[i] - want).abs() < 1e-12,
-                    "seed {seed} t {t} r_{i}: {} vs {want}",
-                    diff.rewards()[i]
-                );
-                positive += usize::from(d.coverage - without > 0.0);
-                below_own += usize::from(d.coverage - without < own.c_per_uav()[i] - 1e-12);
-            }
+fn the_trained_reward_is_eq_19() {
+    let mut env = env_with(&[]);
+    let c = ConfigBuilder::new().build().unwrap();
+    let (w1, w2) = (c.reward.w_coverage, c.reward.w_energy);
+    assert!(w2 > 0.0, "the energy term is exercised");
+    let mut policy = baselines::by_name("random", &c).unwrap();
+    let n = env.dims.n_uavs;
+    let mut actions = vec![Action::default(); n];
+    env.reset(5);
+    policy.reset(&env, 5);
+    loop {
+        policy.act(&env, &mut actions);
+        let info = env.step(&actions);
+        let mean: f64 = env.rewards().iter().sum::<f64>() / n as f64;
+        assert!((mean - info.mean_reward).abs() < 1e-12);
+        let energy: f64 = (0..n)
+            .map(|i| w1 * env.c_per_uav()[i] - env.rewards()[i])
+            .sum();
+        // Σ_i ω2 E_i / E_max, from the step's UAV energy.
+        assert!((energy - w2 * info.uav_energy_j / env.e_max_j()).abs() < 1e-9);
+        if info.done {
+            break;
         }
     }
-    assert!(positive > 100, "UAVs added coverage only {positive} times");
-    assert!(
-        below_own > 20,
-        "C − C_−i fell below C_i only {below_own} times: the partners never overlapped"
-    );
 }
 
 /// Potential-based shaping: the environment steps as without it, and the added terms of an
 /// episode telescope to γ^T Φ_i(s_T) − Φ_i(s_0).
 #[test]
 fn shaping_adds_a_telescoping_potential_difference_and_changes_nothing_else() {
-    for coverage in ["own", "team", "difference"] {
-        let cov = format!("reward.coverage=\"{coverage}\"");
-        let mut shaped = env_with(&[&cov, "reward.shaping=1.5"]);
-        let mut plain = env_with(&[&cov]);
+    {
+        let coverage = "eq. 19";
+        let mut shaped = env_with(&["reward.shaping=1.5"]);
+        let mut plain = env_with(&[]);
         let c = ConfigBuilder::new().build().unwrap();
         let gamma = c.maddpg.gamma;
         let mut policy = baselines::by_name("random", &c).unwrap();

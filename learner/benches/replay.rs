@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::hint::black_box;
 use uavnes_learner::replay::{Replay, SampleBatch};
-use uavnes_shared::config::{Replay as ReplayConfig, Sampling};
+use uavnes_shared::config::Replay as ReplayConfig;
 use uavnes_shared::{Config, RowLayout};
 
 fn row_len() -> usize {
@@ -21,10 +21,10 @@ const MESSAGE_ROWS: usize = 64;
 fn filled() -> Replay {
     let cfg = ReplayConfig {
         capacity: CAPACITY,
-        sampling: Sampling::Prioritized,
         alpha: 0.6,
         beta_start: 0.4,
         beta_end: 1.0,
+        beta_episodes: 25_000,
         epsilon: 1e-6,
     };
     let mut replay = Replay::new(row_len(), &cfg);

@@ -25,7 +25,7 @@ use uavnes_shared::wire::{
     self, Control, ControlClient, EpisodeRecord, MAX_EPISODES_PER_BATCH, NodeRole, Recv,
     RefuseReason, RunId, TransitionPublisher, WeightsSubscriber, WireError, WireParams,
 };
-use uavnes_shared::{ActorMap, Config, RowLayout};
+use uavnes_shared::{Config, RowLayout};
 
 use crate::maddpg::actor_shape;
 use crate::signals;
@@ -122,8 +122,8 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let fp = params.fingerprint;
     let layout = RowLayout::from_config(cfg);
     let shape = actor_shape(cfg, layout.dims.obs);
-    let map = ActorMap::from_config(cfg);
-    let n_params = map.n_params(&shape);
+    let n_agents = layout.dims.n_uavs;
+    let n_params = shape.n_params() * n_agents;
     // The learner answers within one iteration; allow for a slow update or a busy machine.
     let timeout = params.control_timeout.max(Duration::from_secs(5)) * 2;
     if !supervisor::learner_alive(run)? {
@@ -170,7 +170,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     tx.wait_connected(timeout)?;
     let first = weights.wait_for_version(1, timeout, |h, p| {
         (
-            ActorNets::from_flat(&shape, map, p, h.version),
+            ActorNets::from_flat(&shape, n_agents, p, h.version),
             h.explore != 0,
         )
     })?;
@@ -178,7 +178,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let n_envs = cfg.train.envs_per_actor as usize;
     let mut rollout = Rollout::new(cfg, layout.clone(), id, seed, n_envs);
     rollout.set_explore(first.1);
-    let steps_per_batch = rollout.decisions_per_batch(params.max_batch_rows);
+    let steps_per_batch = rollout.steps_per_batch(params.max_batch_rows);
     let rows = steps_per_batch * n_envs;
     let step_len = n_envs * layout.len;
 

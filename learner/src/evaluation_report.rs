@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use uavnes_envsim::episode_trace::EpisodeTrace;
 use uavnes_envsim::evaluation::{MeanCi, PolicyEvaluation};
 use uavnes_shared::Config;
-use uavnes_shared::config::LrSchedule;
 
 pub const EVAL_CSV: &str = "eval.csv";
 pub const SUMMARY_CSV: &str = "eval_summary.csv";
@@ -47,10 +46,7 @@ impl ReportMeta {
         ReportMeta {
             seed,
             config_fingerprint: format!("{:016x}", config.fingerprint()),
-            lr_decay_episode: match config.maddpg.lr_schedule {
-                LrSchedule::StepDecay { at_episode, .. } => Some(at_episode),
-                _ => None,
-            },
+            lr_decay_episode: Some(config.maddpg.lr_decay_episode),
         }
     }
 }

@@ -1,11 +1,9 @@
-//! Adam with gradient-norm clipping, and learning-rate schedules.
+//! Adam with gradient-norm clipping, and the learning-rate drop.
 //!
 //! The paper trains actors and critics with Adam and clips gradient norms "to prevent
 //! instability" (§ Network Architecture); its learning rate drops at episode 5 000 of 25 000
-//! (the step in its training-reward curve), which is [`LrSchedule::StepDecay`]. Everything
-//! works on the flat parameter vectors of `uavnes_shared::nn::Mlp`.
-
-use uavnes_shared::config::LrSchedule;
+//! (the step in its training-reward curve), which is [`lr_at`]. Everything works on the flat
+//! parameter vectors of `uavnes_shared::nn::Mlp`.
 
 /// β1, the decay of the first-moment (mean) estimate (Kingma & Ba 2015's default).
 pub const ADAM_BETA1: f32 = 0.9;
@@ -157,35 +155,13 @@ pub fn clip_grad_norm(grad: &mut [f32], max_norm: f32) -> f32 {
     norm as f32
 }
 
-/// The learning rate at `episode` (0-based) for a run whose base rate is `base_lr`.
-///
-/// - `Constant`: `base_lr`.
-/// - `StepDecay { at_episode, factor }`: `base_lr` before `at_episode`, `base_lr · factor` from
-///   it on (the paper's drop at 5 000).
-/// - `Cosine { episodes, min_factor }`: `base_lr · (f_min + (1 − f_min)·½(1 + cos(π·e/E)))` for
-///   e ≤ E (Loshchilov & Hutter 2017, eq. 5, one cycle, no restart), then `base_lr · f_min`.
-pub fn lr_at(base_lr: f64, schedule: &LrSchedule, episode: u64) -> f64 {
-    match *schedule {
-        LrSchedule::Constant => base_lr,
-        LrSchedule::StepDecay { at_episode, factor } => {
-            if episode >= at_episode {
-                base_lr * factor
-            } else {
-                base_lr
-            }
-        }
-        LrSchedule::Cosine {
-            episodes,
-            min_factor,
-        } => {
-            if episode >= episodes {
-                // Also covers episodes = 0 (refused by validation): no decay span, floor.
-                return base_lr * min_factor;
-            }
-            let frac = episode as f64 / episodes as f64;
-            let cos = 0.5 * (1.0 + (std::f64::consts::PI * frac).cos());
-            base_lr * (min_factor + (1.0 - min_factor) * cos)
-        }
+/// The learning rate at `episode`: `base_lr` before `decay_episode`, `base_lr · factor` from it
+/// on (the paper's drop at 5 000 of 25 000 episodes).
+pub fn lr_at(base_lr: f64, decay_episode: u64, factor: f64, episode: u64) -> f64 {
+    if episode >= decay_episode {
+        base_lr * factor
+    } else {
+        base_lr
     }
 }
 
@@ -345,63 +321,12 @@ mod tests {
     }
 
     #[test]
-    fn constant_schedule() {
-        for e in [0, 1, 5_000, u64::MAX] {
-            assert_eq!(lr_at(1e-3, &LrSchedule::Constant, e), 1e-3);
-        }
-    }
-
-    #[test]
-    fn step_decay_switches_at_its_episode() {
-        let s = LrSchedule::StepDecay {
-            at_episode: 5_000,
-            factor: 0.1,
-        };
-        assert_eq!(lr_at(1e-3, &s, 0), 1e-3);
-        assert_eq!(lr_at(1e-3, &s, 4_999), 1e-3);
-        assert_eq!(lr_at(1e-3, &s, 5_000), 1e-3 * 0.1);
-        assert_eq!(lr_at(1e-3, &s, 25_000), 1e-3 * 0.1);
+    fn the_learning_rate_drops_at_its_episode() {
+        assert_eq!(lr_at(1e-3, 5_000, 0.1, 0), 1e-3);
+        assert_eq!(lr_at(1e-3, 5_000, 0.1, 4_999), 1e-3);
+        assert_eq!(lr_at(1e-3, 5_000, 0.1, 5_000), 1e-3 * 0.1);
+        assert_eq!(lr_at(1e-3, 5_000, 0.1, 25_000), 1e-3 * 0.1);
         // From the very start.
-        let s = LrSchedule::StepDecay {
-            at_episode: 0,
-            factor: 0.5,
-        };
-        assert_eq!(lr_at(2.0, &s, 0), 1.0);
-    }
-
-    #[test]
-    fn cosine_runs_from_base_to_floor_then_stays() {
-        let s = LrSchedule::Cosine {
-            episodes: 1_000,
-            min_factor: 0.1,
-        };
-        let lr = |e| lr_at(2.0, &s, e);
-        assert_eq!(lr(0), 2.0);
-        // Half-way the cosine term is ½: 2·(0.1 + 0.9·0.5) = 1.1.
-        assert!((lr(500) - 1.1).abs() < 1e-12, "{}", lr(500));
-        // A quarter in: ½(1 + cos(π/4)) = 0.853553…: 2·(0.1 + 0.9·0.8535534) = 1.7363961.
-        assert!((lr(250) - 1.736_396_1).abs() < 1e-7, "{}", lr(250));
-        // Approaches the floor continuously and stays there.
-        assert!(lr(999) > 0.2 && lr(999) - 0.2 < 1e-5, "{}", lr(999));
-        assert!((lr(1_000) - 0.2).abs() < 1e-15);
-        assert!((lr(1_000_000) - 0.2).abs() < 1e-15);
-        // Monotone non-increasing.
-        let mut prev = f64::INFINITY;
-        for e in (0..=1_100).step_by(10) {
-            assert!(lr(e) <= prev);
-            prev = lr(e);
-        }
-        // Degenerate span (refused by validation): the floor.
-        assert_eq!(
-            lr_at(
-                2.0,
-                &LrSchedule::Cosine {
-                    episodes: 0,
-                    min_factor: 0.25
-                },
-                0
-            ),
-            0.5
-        );
+        assert_eq!(lr_at(2.0, 0, 0.5, 0), 1.0);
     }
 }

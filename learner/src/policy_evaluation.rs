@@ -48,7 +48,6 @@ pub fn actors_of(learner: &Learner) -> TrainedActors {
         run_seed: learner.run_seed,
         dims: learner.layout.dims,
         shape: learner.actor_shape(),
-        map: learner.maddpg.actor_map,
         params,
         weights_version: learner.counters.weights_version,
         episodes: learner.counters.episodes,
@@ -78,12 +77,8 @@ pub fn policy_by_name(
     if name == TRAINED {
         let a = actors.ok_or(PolicyEvaluationError::NoCheckpoint)?;
         check_dims(a, config)?;
-        let nets = ActorNets::from_flat(&a.shape, a.map, &a.params, a.weights_version)?;
-        return Ok(Box::new(Decentralised::new(
-            nets,
-            a.dims.obs,
-            a.config.maddpg.action_repeat,
-        )));
+        let nets = ActorNets::from_flat(&a.shape, a.dims.n_uavs, &a.params, a.weights_version)?;
+        return Ok(Box::new(Decentralised::new(nets, a.dims.obs)));
     }
     baselines::by_name(name, config)
         .map_err(|m| PolicyEvaluationError::UnknownPolicy(format!("{m}; or `{TRAINED}`")))

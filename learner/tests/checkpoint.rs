@@ -57,7 +57,6 @@ fn bits(x: &[f32]) -> Vec<u32> {
 /// Every actor and critic, target, Adam moment and step count of `a` and `b`, bit for bit.
 fn assert_bit_identical(a: &Learner, b: &Learner) {
     let (ma, mb) = (&a.maddpg, &b.maddpg);
-    assert_eq!(ma.actor_map, mb.actor_map);
     assert_eq!(ma.actors.len(), mb.actors.len());
     assert_eq!(ma.critics.len(), mb.critics.len());
     let nets = |m: &'static str,
@@ -77,10 +76,6 @@ fn assert_bit_identical(a: &Learner, b: &Learner) {
     }
     for (x, y) in ma.critics.iter().zip(&mb.critics) {
         nets("critic", x, y);
-    }
-    assert_eq!(ma.critics2.len(), mb.critics2.len());
-    for (x, y) in ma.critics2.iter().zip(&mb.critics2) {
-        nets("twin critic", x, y);
     }
 }
 
@@ -141,120 +136,39 @@ fn checkpoint_of_another_config_is_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-fn shared(c: &Config, share: bool) -> Config {
-    ConfigBuilder::new()
-        .text("t", &c.to_toml())
-        .set(&format!("maddpg.share_actor={share}"))
-        .build()
-        .unwrap()
-}
-
+/// The file holds every agent's actor and critic under PyTorch-style names, and `eval
+/// --checkpoint` reads exactly the actors the learner publishes.
 #[test]
-fn a_shared_actor_round_trips_once_and_loads_for_every_agent() {
-    let c = shared(&tiny(), true);
-    let dir = tmp_dir("shared");
+fn the_checkpoint_names_each_agents_networks_and_load_actors_reads_them() {
+    let c = tiny();
+    let dir = tmp_dir("names");
     let l = train(&c, &dir, 12);
     assert!(l.counters.updates > 0, "no update ran");
-    assert_eq!(l.maddpg.actors.len(), 1);
-    let mut fresh = Learner::new(c.clone(), 99, dir.clone()).unwrap();
-    checkpoint::load(&dir, &mut fresh).unwrap();
-    assert_eq!(fresh.counters, l.counters);
-    assert_bit_identical(&l, &fresh);
-    // The file holds the one actor once, under its own name, and a critic per agent.
     let blob = std::fs::read(dir.join(checkpoint::MODEL_FILE)).unwrap();
     let st = safetensors::SafeTensors::deserialize(&blob).unwrap();
     let names: Vec<String> = st.names().into_iter().map(String::from).collect();
-    assert!(
-        names.iter().any(|n| n == "shared.actor.0.weight"),
-        "{names:?}"
-    );
-    assert!(
-        names.iter().any(|n| n == "shared.actor_adam.exp_avg"),
-        "{names:?}"
-    );
-    assert!(
-        !names
-            .iter()
-            .any(|n| n.starts_with("agents.") && n.contains(".actor")),
-        "{names:?}"
-    );
-    for i in 0..l.layout.dims.n_uavs {
-        assert!(
-            names.contains(&format!("agents.{i}.critic.0.weight")),
-            "{names:?}"
-        );
-    }
-    // `eval --checkpoint` reads the one network and maps every agent to it.
-    let actors = checkpoint::load_actors(&dir).unwrap();
-    assert!(actors.map.shared);
-    let mut p = Vec::new();
-    l.maddpg.actor_params(&mut p);
-    assert_eq!(bits(&actors.params), bits(&p));
-    assert_eq!(actors.params.len(), actors.shape.n_params());
-    std::fs::remove_dir_all(&dir).unwrap();
-}
-
-#[test]
-fn a_checkpoint_of_the_other_sharing_setting_is_refused_in_one_line() {
-    for share in [false, true] {
-        let c = shared(&tiny(), share);
-        let dir = tmp_dir(&format!("share-{share}"));
-        train(&c, &dir, 2);
-        let mut l = Learner::new(shared(&c, !share), 1, dir.clone()).unwrap();
-        let e = checkpoint::load(&dir, &mut l).unwrap_err();
-        assert!(
-            matches!(e, checkpoint::CheckpointError::Fingerprint { .. }),
-            "{e}"
-        );
-        let msg = e.to_string();
-        assert!(
-            !msg.contains('\n') && msg.contains("checkpoint was made with config"),
-            "{msg}"
-        );
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-}
-
-#[test]
-fn twin_critics_round_trip_under_their_own_names() {
-    let c = ConfigBuilder::new()
-        .text("t", &tiny().to_toml())
-        .set("maddpg.twin_critics=true")
-        .set("maddpg.policy_delay=2")
-        .set("maddpg.target_noise=0.2")
-        .build()
-        .unwrap();
-    let dir = tmp_dir("twin");
-    let l = train(&c, &dir, 12);
-    assert!(l.counters.updates > 0, "no update ran");
-    assert_eq!(l.maddpg.critics2.len(), l.maddpg.critics.len());
-    let mut fresh = Learner::new(c.clone(), 99, dir.clone()).unwrap();
-    checkpoint::load(&dir, &mut fresh).unwrap();
-    assert_bit_identical(&l, &fresh);
-    let blob = std::fs::read(dir.join(checkpoint::MODEL_FILE)).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&blob).unwrap();
     for i in 0..l.layout.dims.n_uavs {
         for name in [
-            "critic2.0.weight",
-            "critic2_target.0.weight",
-            "critic2_adam.exp_avg",
+            "actor.0.weight",
+            "actor_target.0.bias",
+            "actor_adam.exp_avg",
+            "critic.1.weight",
+            "critic_target.2.bias",
+            "critic_adam.exp_avg_sq",
         ] {
             assert!(
-                st.names()
-                    .iter()
-                    .any(|n| **n == format!("agents.{i}.{name}")),
-                "no agents.{i}.{name}"
+                names.contains(&format!("agents.{i}.{name}")),
+                "no agents.{i}.{name} in {names:?}"
             );
         }
     }
-    // A checkpoint without the twins is refused by a learner that has them (another config).
-    let plain = tmp_dir("twin-plain");
-    train(&tiny(), &plain, 2);
-    let e = checkpoint::load(&plain, &mut fresh).unwrap_err();
-    assert!(
-        matches!(e, checkpoint::CheckpointError::Fingerprint { .. }),
-        "{e}"
+    let actors = checkpoint::load_actors(&dir).unwrap();
+    let mut p = Vec::new();
+    l.maddpg.actor_params(&mut p);
+    assert_eq!(bits(&actors.params), bits(&p));
+    assert_eq!(
+        actors.params.len(),
+        actors.shape.n_params() * l.layout.dims.n_uavs
     );
     std::fs::remove_dir_all(&dir).unwrap();
-    std::fs::remove_dir_all(&plain).unwrap();
 }

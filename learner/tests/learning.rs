@@ -28,8 +28,8 @@ fn maddpg_reward_rises_clearly_above_random() {
     assert_eq!(l.counters.rows_dropped, 0);
     let mut p = Vec::new();
     l.maddpg.actor_params(&mut p);
-    let nets = ActorNets::from_flat(&l.actor_shape(), l.maddpg.actor_map, &p, 1).unwrap();
-    let mut trained = Decentralised::new(nets, l.layout.dims.obs, c.maddpg.action_repeat);
+    let nets = ActorNets::from_flat(&l.actor_shape(), l.layout.dims.n_uavs, &p, 1).unwrap();
+    let mut trained = Decentralised::new(nets, l.layout.dims.obs);
     let learned = evaluate(&c, &mut trained, 10, 5, |_| {}).summary();
     let mut random = baselines::by_name("random", &c).unwrap();
     let rand = evaluate(&c, random.as_mut(), 10, 5, |_| {}).summary();

@@ -21,7 +21,7 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use uavnes_shared::nn::gemm::{self, Kernel, MatMut, MatRef};
-use uavnes_shared::nn::{Cache, Head, Mlp, MlpShape, Norm, Scratch};
+use uavnes_shared::nn::{Cache, Head, Mlp, MlpShape, Scratch};
 
 const CRITIC: &[usize] = &[639, 256, 256, 1];
 const ACTOR: &[usize] = &[45, 128, 128, 3];
@@ -37,7 +37,6 @@ fn net(sizes: &[usize], head: Head, kernel: Kernel) -> Mlp {
         MlpShape {
             sizes: sizes.to_vec(),
             head,
-            norm: Norm::None,
         },
         &mut Xoshiro256PlusPlus::seed_from_u64(1),
     );

@@ -1,7 +1,6 @@
 //! The sizes every network, row and wire message is built from, derived once from the config.
 
 use crate::config::{Config, CriticInput};
-use crate::nn::MlpShape;
 
 /// Per-agent action: (v_x, v_y, P).
 pub const ACTION_DIM: usize = 3;
@@ -11,14 +10,12 @@ pub const STATE_PER_USER: usize = 4;
 pub const PER_UAV: usize = 3;
 /// Values per observed user slot: (Δx, Δy, R_req).
 pub const PER_USER_SLOT: usize = 3;
-/// Values per observed unserved cell: (Δx, Δy, users needing service, of them not covered).
-pub const PER_CLUSTER: usize = 4;
 /// Values of the claimed target (`observation.claim`): (Δx, Δy, users needing service).
 pub const PER_CLAIM: usize = 3;
 /// Values of the climb's velocity (`observation.climb`): (v_x, v_y) / v_max.
 pub const PER_CLIMB: usize = 2;
-/// Most unserved cells an observation can carry.
-pub const MAX_CLUSTERS: usize = 32;
+/// Most observed user slots an observation can carry.
+pub const MAX_SLOTS: usize = 32;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dims {
@@ -30,13 +27,11 @@ pub struct Dims {
     pub n_users: usize,
     /// Observed user slots per UAV.
     pub n_slots: usize,
-    /// Observed unserved cells per UAV (0: the paper's o_i).
-    pub n_clusters: usize,
     /// o_i ends with the claimed target.
     pub claim: bool,
     /// ... and then with the climb's velocity.
     pub climb: bool,
-    /// |o_i| = 3 + 3(N−1) + 3·slots + K + 4·clusters (+ 3 with the claim, + 2 with the climb).
+    /// |o_i| = 3 + 3(N−1) + 3·slots + K (+ 3 with the claim, + 2 with the climb).
     pub obs: usize,
     /// |s| = 4M + K + 3N.
     pub state: usize,
@@ -44,17 +39,16 @@ pub struct Dims {
 
 impl Dims {
     pub fn new(n_uavs: usize, n_cells: usize, n_users: usize, n_slots: usize) -> Dims {
-        Dims::with_extensions(n_uavs, n_cells, n_users, n_slots, 0, false, false)
+        Dims::with_extensions(n_uavs, n_cells, n_users, n_slots, false, false)
     }
 
-    /// With the observation's extensions beyond the paper: `n_clusters` unserved cells, the
-    /// claimed target and the climb's velocity.
+    /// With the observation's extensions beyond the paper: the claimed target and the climb's
+    /// velocity.
     pub fn with_extensions(
         n_uavs: usize,
         n_cells: usize,
         n_users: usize,
         n_slots: usize,
-        n_clusters: usize,
         claim: bool,
         climb: bool,
     ) -> Dims {
@@ -63,13 +57,11 @@ impl Dims {
             n_cells,
             n_users,
             n_slots,
-            n_clusters,
             claim,
             climb,
             obs: PER_UAV * n_uavs
                 + PER_USER_SLOT * n_slots
                 + n_cells
-                + PER_CLUSTER * n_clusters
                 + if claim { PER_CLAIM } else { 0 }
                 + if climb { PER_CLIMB } else { 0 },
             state: STATE_PER_USER * n_users + n_cells + PER_UAV * n_uavs,
@@ -82,7 +74,6 @@ impl Dims {
             n_sites(c.layout.rings) * c.layout.boresights_deg.len(),
             c.users.count as usize,
             c.observation.nearest_users as usize,
-            c.observation.clusters as usize,
             c.observation.claim,
             c.observation.climb,
         )
@@ -92,13 +83,11 @@ impl Dims {
     pub fn obs_layout(&self) -> ObsLayout {
         let users = PER_UAV * self.n_uavs;
         let cell_states = users + PER_USER_SLOT * self.n_slots;
-        let clusters = cell_states + self.n_cells;
-        let claim = clusters + PER_CLUSTER * self.n_clusters;
+        let claim = cell_states + self.n_cells;
         let climb = claim + if self.claim { PER_CLAIM } else { 0 };
         ObsLayout {
             users,
             cell_states,
-            clusters,
             claim,
             climb,
         }
@@ -124,61 +113,13 @@ impl Dims {
 }
 
 /// Where each part of o_i starts, in the order envsim's `View::observation` writes them: own
-/// (x, y, P) at 0, then the partners', the user slots, the cell states, the unserved cells, the
-/// claim and the climb. `claim` and `climb` are where those parts sit when o_i has them.
+/// (x, y, P) at 0, then the partners', the user slots, the cell states, the claim and the climb. `claim` and `climb` are where those parts sit when o_i has them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ObsLayout {
     pub users: usize,
     pub cell_states: usize,
-    pub clusters: usize,
     pub claim: usize,
     pub climb: usize,
-}
-
-/// Which actor network each UAV acts with: its own (networks 0..N), or the one all share
-/// (`maddpg.share_actor`). The flat actor parameters the learner publishes and checkpoints
-/// hold `n_nets()` networks, network after network.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ActorMap {
-    pub n_agents: usize,
-    pub shared: bool,
-}
-
-impl ActorMap {
-    pub fn from_config(c: &Config) -> ActorMap {
-        ActorMap {
-            n_agents: c.uav.count as usize,
-            shared: c.maddpg.share_actor,
-        }
-    }
-
-    /// One network per agent: the paper's MADDPG.
-    pub fn per_agent(n_agents: usize) -> ActorMap {
-        ActorMap {
-            n_agents,
-            shared: false,
-        }
-    }
-
-    pub fn n_nets(&self) -> usize {
-        if self.shared { 1 } else { self.n_agents }
-    }
-
-    /// The network agent `agent` acts with.
-    pub fn net(&self, agent: usize) -> usize {
-        if self.shared { 0 } else { agent }
-    }
-
-    /// Length of the flat parameters of every network, each of `shape`.
-    pub fn n_params(&self, shape: &MlpShape) -> usize {
-        shape.n_params() * self.n_nets()
-    }
-
-    /// Agents acting with each network: what a shared network's summed actor gradients are
-    /// divided by.
-    pub fn agents_per_net(&self) -> usize {
-        if self.shared { self.n_agents } else { 1 }
-    }
 }
 
 /// Sites of a hexagonal layout with `rings` rings around the centre: 1 + 3r(r+1).

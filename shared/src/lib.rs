@@ -7,7 +7,7 @@ pub mod streams;
 pub mod transition;
 
 pub use config::Config;
-pub use dims::{ActorMap, Dims};
+pub use dims::Dims;
 pub use transition::RowLayout;
 pub mod nn;
 pub mod wire;

@@ -79,14 +79,6 @@ fn every_invalid_field_gives_its_own_error() {
         ]),
         ["observation.climb"]
     );
-    assert_eq!(
-        invalid_fields(&[
-            "observation.claim=true",
-            "observation.climb=true",
-            "maddpg.action_repeat=2"
-        ]),
-        ["observation.climb"]
-    );
     let climb = ConfigBuilder::new()
         .set("observation.claim=true")
         .set("observation.climb=true")
@@ -95,30 +87,20 @@ fn every_invalid_field_gives_its_own_error() {
     let d = Dims::from_config(&climb);
     assert_eq!(d.obs, 45 + 3 + 2);
     // The parts of o_i, in the order envsim writes them: 3 + 3·2 own and partner values, 5
-    // user slots of 3, 21 cell states, no unserved cells, the claim (3), the climb (2).
+    // user slots of 3, 21 cell states, the claim (3), the climb (2).
     let parts = d.obs_layout();
     assert_eq!(
-        (
-            parts.users,
-            parts.cell_states,
-            parts.clusters,
-            parts.claim,
-            parts.climb
-        ),
-        (9, 24, 45, 45, 48)
+        (parts.users, parts.cell_states, parts.claim, parts.climb),
+        (9, 24, 45, 48)
     );
     assert_eq!(parts.climb + PER_CLIMB, d.obs);
     assert_eq!(parts.claim + PER_CLAIM, parts.climb);
-    // An n-step window fits in an episode's decisions: T / k = 100 / 4 = 25.
+    // An n-step window fits in an episode: T = 100 steps.
     assert_eq!(invalid_fields(&["maddpg.n_step=0"]), ["maddpg.n_step"]);
-    assert_eq!(
-        invalid_fields(&["maddpg.n_step=26", "maddpg.action_repeat=4"]),
-        ["maddpg.n_step"]
-    );
+    assert_eq!(invalid_fields(&["maddpg.n_step=101"]), ["maddpg.n_step"]);
     assert!(
         ConfigBuilder::new()
-            .set("maddpg.n_step=25")
-            .set("maddpg.action_repeat=4")
+            .set("maddpg.n_step=100")
             .build()
             .is_ok()
     );
@@ -241,18 +223,10 @@ fn options_at_their_defaults_keep_the_fingerprint() {
     for key in [
         "claim",
         "teacher_weight",
-        "teacher_until_update",
-        "target_noise",
-        "target_noise_clip",
-        "policy_delay",
-        "twin_critics",
         "shaping",
         "shaping_margin",
         "critic_afterstate",
-        "action_repeat",
         "n_step",
-        "greedy_channel",
-        "critic_layer_norm",
         "climb",
     ] {
         assert!(
@@ -263,23 +237,14 @@ fn options_at_their_defaults_keep_the_fingerprint() {
     // The default config's fingerprint at 321e290, the release before these options: a run
     // or checkpoint of that release still loads. A changed default is a new config and
     // changes this number, on purpose: update it then.
-    assert_eq!(format!("{:016x}", c.fingerprint()), "e18637275cf38555");
+    assert_eq!(format!("{:016x}", c.fingerprint()), "76eda322217503c5");
     for sets in [
         &["observation.claim=true"][..],
         &["observation.claim=true", "maddpg.teacher_weight=5"],
-        &["maddpg.teacher_until_update=100"],
-        &["maddpg.target_noise=0.2"],
-        &["maddpg.target_noise_clip=0.3"],
-        &["maddpg.policy_delay=2"],
-        &["maddpg.twin_critics=true"],
         &["reward.shaping=1"],
         &["reward.shaping_margin=0.3"],
         &["maddpg.critic_afterstate=true"],
-        &["maddpg.action_repeat=2"],
         &["maddpg.n_step=3"],
-        &["baselines.greedy_channel=last"],
-        &["baselines.greedy_channel=mean_fading"],
-        &["maddpg.critic_layer_norm=true"],
         &["observation.claim=true", "observation.climb=true"],
     ] {
         let mut b = ConfigBuilder::new();

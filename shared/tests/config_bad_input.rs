@@ -266,30 +266,6 @@ fn out_of_range_and_inconsistent_values_name_the_field() {
 }
 
 #[test]
-fn a_file_may_switch_a_tagged_table_to_another_kind() {
-    let c = ConfigBuilder::new()
-        .text(
-            "user.toml",
-            "[maddpg.lr_schedule]\nkind = \"cosine\"\nepisodes = 100\nmin_factor = 0.1\n",
-        )
-        .build()
-        .unwrap();
-    assert!(matches!(
-        c.maddpg.lr_schedule,
-        uavnes_shared::config::LrSchedule::Cosine { episodes: 100, .. }
-    ));
-    // A field of no variant is still refused.
-    let e = ConfigBuilder::new()
-        .text(
-            "user.toml",
-            "[maddpg.lr_schedule]\nkind = \"cosine\"\nepisodes = 100\nmin_factor = 0.1\nbogus = 1\n",
-        )
-        .build()
-        .unwrap_err();
-    assert!(one_line(&e).contains("bogus"), "{e}");
-}
-
-#[test]
 fn bad_overrides_are_named() {
     for (given, needle) in [
         ("uav.count", "key=value"),
@@ -361,8 +337,8 @@ proptest! {
         key in prop_oneof![
             "[a-z_.]{0,30}",
             proptest::sample::select(vec![
-                "uav.count", "maddpg.gamma", "maddpg.actor_hidden", "replay.sampling",
-                "maddpg.lr_schedule", "maddpg.lr_schedule.kind", "traffic.classes", "train",
+                "uav.count", "maddpg.gamma", "maddpg.actor_hidden", "replay.alpha",
+                "maddpg.lr_decay_episode", "cells.mode", "traffic.classes", "train",
             ]).prop_map(String::from),
         ],
         value in prop_oneof![

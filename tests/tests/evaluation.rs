@@ -509,11 +509,12 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
         "{}",
         section("train")
     );
-    let lr = section("maddpg.lr_schedule");
+    let m = section("maddpg");
     assert!(
-        lr.contains("at_episode = 5000") && lr.contains("step_decay"),
-        "{lr}"
+        m.contains("lr_decay_episode = 5000") && m.contains("lr_decay_factor = 0.5"),
+        "{m}"
     );
+    assert!(section("replay").contains("beta_episodes = 25000"));
     assert!(section("noise").contains("off_after_episode = 20000"));
     // --set still wins over the preset.
     let o = ok(&[

@@ -3,20 +3,16 @@ use crate::action::{Action, move_uav};
 use crate::env::Env;
 use crate::radio::{Coverage, Links};
 use uavnes_shared::Config;
-use uavnes_shared::config::GreedyChannel;
 
 /// QoS-Aware Greedy: every step the UAVs in turn try hover and `headings` moves at v_max, each
 /// at every power level, on the current channel, and keep the one that covers the most users;
 /// ties go to the UAV's own progress Σ_{j uncovered} min(1, R_ij/R_req,j), then to lower
-/// energy. Myopic, and power- and propulsion-hungry by design. `channel` says which links it
-/// searches on: this step's own (SCENARIO.md) or a causal stand-in.
+/// energy. Myopic, and power- and propulsion-hungry by design. It searches on this step's own
+/// channel, fading included, as SCENARIO.md has it.
 pub struct Greedy {
     headings: u32,
     power_levels: Vec<f64>,
-    channel: GreedyChannel,
     links: Links,
-    /// The links of the step before, for `GreedyChannel::Last`.
-    last: Option<Links>,
     coverage: Coverage,
     powers: Vec<f64>,
     capped: Vec<f64>,
@@ -28,9 +24,7 @@ impl Greedy {
         Greedy {
             headings: c.baselines.greedy_headings,
             power_levels: c.baselines.greedy_power_levels.clone(),
-            channel: c.baselines.greedy_channel,
             links: Links::default(),
-            last: None,
             coverage: Coverage::default(),
             powers: Vec::new(),
             capped: Vec::new(),
@@ -44,40 +38,19 @@ impl Policy for Greedy {
         "greedy"
     }
 
-    fn reset(&mut self, _env: &Env, _seed: u64) {
-        self.last = None;
-    }
+    fn reset(&mut self, _env: &Env, _seed: u64) {}
 
     fn act(&mut self, env: &Env, actions: &mut [Action]) {
-        self.take_links(env);
-        self.search(env, actions);
+        self.act_on(env, env.links(), actions);
     }
 }
 
 impl Greedy {
-    /// The search on `links` in place of what `greedy_channel` gives: for probes of what Greedy
-    /// needs to know (`envsim/examples/greedy_information.rs`).
+    /// The search on `links` in place of this step's own: for probes of what Greedy needs to
+    /// know (the lab's `greedy_information`).
     pub fn act_on(&mut self, env: &Env, links: &Links, actions: &mut [Action]) {
         self.links.clone_from(links);
         self.search(env, actions);
-    }
-
-    /// Puts the links this Greedy searches on into `self.links`.
-    fn take_links(&mut self, env: &Env) {
-        let mean_fading = |links: &mut Links| links.fading.iter_mut().for_each(|f| *f = 1.0);
-        match (self.channel, &mut self.last) {
-            (GreedyChannel::Current, _) => self.links.clone_from(env.links()),
-            (GreedyChannel::MeanFading, _) | (GreedyChannel::Last, None) => {
-                self.links.clone_from(env.links());
-                mean_fading(&mut self.links);
-            }
-            (GreedyChannel::Last, Some(last)) => std::mem::swap(&mut self.links, last),
-        }
-        if self.channel == GreedyChannel::Last {
-            self.last
-                .get_or_insert_with(Links::default)
-                .clone_from(env.links());
-        }
     }
 
     /// Hover and the headings, times the power levels, for each UAV in turn, on `self.links`.
@@ -150,26 +123,6 @@ pub fn candidate_velocity(h: u32, headings: u32, speed_mps: f64) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use uavnes_shared::config::ConfigBuilder;
-
-    fn config(channel: &str) -> Config {
-        ConfigBuilder::new()
-            .set(&format!("baselines.greedy_channel={channel}"))
-            .build()
-            .unwrap()
-    }
-
-    /// The actions of a fresh Greedy that acted on `history` before acting on `now`.
-    fn actions(c: &Config, history: &[Env], now: &Env) -> Vec<Action> {
-        let mut g = Greedy::new(c);
-        g.reset(now, 0);
-        let mut a = vec![Action::default(); now.dims.n_uavs];
-        for env in history {
-            g.act(env, &mut a);
-        }
-        g.act(now, &mut a);
-        a
-    }
 
     /// Each step's UAV-link fading scaled down by a factor 10 on every other user: a channel
     /// no position could tell from the real one.
@@ -184,37 +137,34 @@ mod tests {
         other
     }
 
+    fn actions(env: &Env, links: Option<&Links>) -> Vec<Action> {
+        let mut g = Greedy::new(&Config::default_scenario());
+        g.reset(env, 0);
+        let mut a = vec![Action::default(); env.dims.n_uavs];
+        match links {
+            Some(l) => g.act_on(env, l, &mut a),
+            None => g.act(env, &mut a),
+        }
+        a
+    }
+
+    /// SCENARIO.md's Greedy searches on this step's own fading, so changing it changes the
+    /// moves; searching on other links (`act_on`, the probes' seam) hides it.
     #[test]
-    fn the_greedy_channel_setting_decides_which_fading_greedy_acts_on() {
-        let c = config("current");
-        let mut env = Env::new(&c);
+    fn greedy_acts_on_the_fading_of_the_step_it_acts_in() {
+        let mut env = Env::new(&Config::default_scenario());
         env.reset(7);
-        let mut history = Vec::new();
         for _ in 0..5 {
-            history.push(env.clone());
-            let hover = vec![Action::default(); env.dims.n_uavs];
-            env.step(&hover);
+            env.step(&vec![Action::default(); env.dims.n_uavs]);
         }
         assert!(
             env.links().len() > 10,
             "the episode needs sleeping-cell users"
         );
         let other = faded(&env);
-        let prev = history.last().unwrap();
-        // SCENARIO.md's Greedy acts on this step's fading, so changing it changes the moves.
-        assert_ne!(actions(&c, &history, &env), actions(&c, &history, &other));
-        // At its mean, the fading of this step is invisible.
-        let c = config("mean_fading");
-        assert_eq!(actions(&c, &history, &env), actions(&c, &history, &other));
-        // `last` acts on step t − 1's links: this step's fading is invisible, the last one's is
-        // not.
-        let c = config("last");
-        assert_eq!(actions(&c, &history, &env), actions(&c, &history, &other));
-        let mut changed_past = history.clone();
-        *changed_past.last_mut().unwrap() = faded(prev);
-        assert_ne!(
-            actions(&c, &history, &env),
-            actions(&c, &changed_past, &env)
-        );
+        assert_ne!(actions(&env, None), actions(&other, None));
+        let mut mean = env.links().clone();
+        mean.fading.iter_mut().for_each(|f| *f = 1.0);
+        assert_eq!(actions(&env, Some(&mean)), actions(&other, Some(&mean)));
     }
 }

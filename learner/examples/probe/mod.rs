@@ -45,15 +45,9 @@ impl TrainedRun {
         if config.maddpg.critic_input != CriticInput::JointObservations {
             bail!("{probe} reads critics of the joint observations");
         }
-        if config.maddpg.action_repeat != 1 {
-            bail!(
-                "{probe} moves one step's action; this run holds decisions for maddpg.action_repeat = {} steps",
-                config.maddpg.action_repeat
-            );
-        }
         let mut learner = Learner::new(config.clone(), trained.run_seed, dir.to_path_buf())?;
         checkpoint::load(dir, &mut learner)?;
-        let nets = ActorNets::from_flat(&trained.shape, trained.map, &trained.params, 1)?;
+        let nets = ActorNets::from_flat(&trained.shape, trained.dims.n_uavs, &trained.params, 1)?;
         Ok(TrainedRun {
             afterstate: Afterstate::from_config(&config),
             config,

@@ -8,8 +8,8 @@ use crate::supervisor;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
+use uavnes_shared::RowLayout;
 use uavnes_shared::wire::{MAX_ACTORS, WireParams};
-use uavnes_shared::{ActorMap, RowLayout};
 
 #[derive(Debug, Args)]
 pub struct BenchIpcArgs {
@@ -60,7 +60,7 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
         );
     }
     let layout = RowLayout::from_config(&c);
-    let n_params = ActorMap::from_config(&c).n_params(&actor_shape(&c, layout.dims.obs));
+    let n_params = actor_shape(&c, layout.dims.obs).n_params() * layout.dims.n_uavs;
     let ring_rows = args.ring_rows.unwrap_or(c.replay.capacity as usize);
     let max_rows = *args.batch_rows.iter().max().expect("non-empty");
     anyhow::ensure!(

@@ -18,8 +18,9 @@ use uavnes_shared::wire::{RunId, WireParams};
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Episodes to train in total (over all actors).
-    #[arg(long)]
+    /// Episodes to train in total, over all actors (default: `train.episodes`, 1 000; with
+    /// --resume, the run's own target).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
     /// Run seed: every random stream derives from it and the actor id.
     #[arg(long, default_value_t = 1)]
@@ -83,12 +84,15 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         args.actors,
         config.ipc.max_actors
     );
-    let target = args.episodes.unwrap_or(config.train.episodes);
     let mut learner = Learner::new(config.clone(), seed, run_dir.clone())?;
     // Everything that can refuse the run comes before the first write to the run directory.
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;
     }
+    if let Some(episodes) = args.episodes {
+        learner.target_episodes = episodes;
+    }
+    let target = learner.target_episodes;
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     write_atomic(&run_dir.join("config.toml"), config.to_toml().as_bytes())?;
     if resume {

@@ -17,12 +17,11 @@
 //! - **Priorities** are what the caller computed, `|δ| + ε` (see [`Replay::epsilon`]); the tree
 //!   stores `p^α`. Zero is allowed (the row is then never drawn); NaN, ±∞ and negative values are
 //!   rejected and a rejected batch changes nothing (all entries are checked before any applies).
-//! - **Sampling** (`Prioritized`) draws with replacement, stratified: the total is split into
+//! - **Sampling** draws with replacement, stratified: the total is split into
 //!   `batch` equal segments and one uniform point is drawn in each, which keeps each row's
 //!   marginal probability `P(i) = p_i^α / Σ_j p_j^α` but lowers the batch's variance. Importance
 //!   weights are `w_i = (len·P(i))^−β / max_j (len·P(j))^−β` where the max runs over every stored
-//!   row (via the min tree), so weights are ≤ 1 and comparable across batches. `Uniform` draws
-//!   slots uniformly with replacement; P(i) = 1/len and every weight is 1.
+//!   row (via the min tree), so weights are ≤ 1 and comparable across batches.
 //! - **Stale keys.** If a sampled row is overwritten before its priority update arrives, the
 //!   update for that key is skipped and counted ([`Replay::stale_updates`]), rather than being
 //!   applied to the unrelated row that now occupies the slot (what Reverb would do with a reused
@@ -37,7 +36,7 @@ pub use ring::Ring;
 pub use sum_tree::{REBUILD_EVERY, SumTree};
 
 use std::ops::Range;
-use uavnes_shared::config::{self, Sampling};
+use uavnes_shared::config;
 
 /// A row's insertion number; see the module contract.
 pub type Key = u64;
@@ -75,7 +74,7 @@ pub struct SampleBatch {
     pub keys: Vec<Key>,
     /// P(i) of each draw.
     pub probabilities: Vec<f64>,
-    /// Normalised importance weights, ≤ 1 (all 1 with uniform sampling).
+    /// Normalised importance weights, ≤ 1.
     pub weights: Vec<f32>,
     /// The drawn rows, `len() × row_len` values, in draw order.
     pub rows: Vec<f32>,
@@ -116,7 +115,6 @@ impl SampleBatch {
 pub struct Replay {
     ring: Ring,
     tree: SumTree,
-    sampling: Sampling,
     alpha: f64,
     beta_start: f64,
     beta_end: f64,
@@ -140,7 +138,6 @@ impl Replay {
         Replay {
             ring: Ring::new(capacity, row_len),
             tree: SumTree::new(capacity),
-            sampling: cfg.sampling,
             alpha: cfg.alpha,
             beta_start: cfg.beta_start,
             beta_end: cfg.beta_end,
@@ -244,37 +241,25 @@ impl Replay {
             return Err(ReplayError::InvalidBeta(beta));
         }
         let total = self.tree.total();
-        if self.sampling == Sampling::Prioritized && (total.is_nan() || total <= 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(ReplayError::ZeroTotalPriority);
         }
         let row_len = self.row_len();
         out.resize(batch, row_len);
-        match self.sampling {
-            Sampling::Uniform => {
-                let p = 1.0 / len as f64;
-                for k in 0..batch {
-                    out.indices[k] = rng.random_range(0..len);
-                    out.probabilities[k] = p;
-                    out.weights[k] = 1.0;
-                }
-            }
-            Sampling::Prioritized => {
-                let min = self.tree.min();
-                let segment = total / batch as f64;
-                for k in 0..batch {
-                    let u = (k as f64 + rng.random::<f64>()) * segment;
-                    // Total > 0, so the tree always finds a positive leaf.
-                    let slot = self
-                        .tree
-                        .find_prefix(u)
-                        .ok_or(ReplayError::ZeroTotalPriority)?;
-                    let leaf = self.tree.get(slot);
-                    out.indices[k] = slot;
-                    out.probabilities[k] = leaf / total;
-                    // (len·P_i)^−β / (len·P_min)^−β = (leaf_i / leaf_min)^−β.
-                    out.weights[k] = (leaf / min).powf(-beta) as f32;
-                }
-            }
+        let min = self.tree.min();
+        let segment = total / batch as f64;
+        for k in 0..batch {
+            let u = (k as f64 + rng.random::<f64>()) * segment;
+            // Total > 0, so the tree always finds a positive leaf.
+            let slot = self
+                .tree
+                .find_prefix(u)
+                .ok_or(ReplayError::ZeroTotalPriority)?;
+            let leaf = self.tree.get(slot);
+            out.indices[k] = slot;
+            out.probabilities[k] = leaf / total;
+            // (len·P_i)^−β / (len·P_min)^−β = (leaf_i / leaf_min)^−β.
+            out.weights[k] = (leaf / min).powf(-beta) as f32;
         }
         for k in 0..batch {
             let slot = out.indices[k];
@@ -366,10 +351,6 @@ impl Replay {
         self.alpha
     }
 
-    pub fn sampling(&self) -> Sampling {
-        self.sampling
-    }
-
     /// Rows inserted so far (including overwritten ones); also the next key.
     pub fn inserted(&self) -> u64 {
         self.inserted
@@ -402,13 +383,13 @@ mod tests {
     use rand::SeedableRng;
     use rand_xoshiro::Xoshiro256PlusPlus;
 
-    fn cfg(capacity: u32, sampling: Sampling, alpha: f64) -> config::Replay {
+    fn cfg(capacity: u32, alpha: f64) -> config::Replay {
         config::Replay {
             capacity,
-            sampling,
             alpha,
             beta_start: 0.4,
             beta_end: 1.0,
+            beta_episodes: 25_000,
             epsilon: 1e-6,
         }
     }
@@ -423,8 +404,8 @@ mod tests {
     }
 
     /// Inserts `n` two-value rows and sets the priority of key k to `prio(k)`.
-    fn filled(n: u32, sampling: Sampling, alpha: f64, prio: impl Fn(u64) -> f64) -> Replay {
-        let mut r = Replay::new(2, &cfg(n, sampling, alpha));
+    fn filled(n: u32, alpha: f64, prio: impl Fn(u64) -> f64) -> Replay {
+        let mut r = Replay::new(2, &cfg(n, alpha));
         let keys: Vec<Key> = r.insert(&rows(0..n)).unwrap().collect();
         let p: Vec<f64> = keys.iter().map(|&k| prio(k)).collect();
         r.update_priorities(&keys, &p).unwrap();
@@ -449,7 +430,7 @@ mod tests {
 
     #[test]
     fn ragged_insert_is_refused_and_changes_nothing() {
-        let mut r = Replay::new(3, &cfg(4, Sampling::Prioritized, 0.6));
+        let mut r = Replay::new(3, &cfg(4, 0.6));
         assert_eq!(
             r.insert(&[1.0; 7]),
             Err(ReplayError::RaggedRows {
@@ -465,7 +446,7 @@ mod tests {
     #[test]
     fn ring_overwrites_oldest_and_new_rows_enter_at_max_priority() {
         let alpha = 0.5;
-        let mut r = Replay::new(2, &cfg(4, Sampling::Prioritized, alpha));
+        let mut r = Replay::new(2, &cfg(4, alpha));
         assert_eq!(r.insert(&rows(0..3)).unwrap(), 0..3);
         for s in 0..3 {
             assert_eq!(r.priority(s), 1.0, "max priority is 1 before any update");
@@ -501,7 +482,7 @@ mod tests {
 
     #[test]
     fn oversized_insert_keeps_the_last_capacity_rows() {
-        let mut r = Replay::new(2, &cfg(3, Sampling::Prioritized, 0.6));
+        let mut r = Replay::new(2, &cfg(3, 0.6));
         r.insert(&rows(0..2)).unwrap();
         assert_eq!(r.insert(&rows(2..10)).unwrap(), 2..10);
         let mut stored: Vec<(Key, f32)> = (0..3).map(|s| (r.key_of(s), r.row(s)[0])).collect();
@@ -517,7 +498,7 @@ mod tests {
         let n = 16;
         let alpha = 0.6;
         let prio = |k: u64| (k + 1) as f64;
-        let mut r = filled(n, Sampling::Prioritized, alpha, prio);
+        let mut r = filled(n, alpha, prio);
         let mut out = SampleBatch::default();
         let mut g = rng();
         let mut counts = vec![0u64; n as usize];
@@ -548,7 +529,7 @@ mod tests {
     #[test]
     fn stratified_draws_one_per_segment() {
         // Four equal priorities and a batch of four: segment k is exactly slot k's range.
-        let mut r = filled(4, Sampling::Prioritized, 0.6, |_| 2.0);
+        let mut r = filled(4, 0.6, |_| 2.0);
         let mut out = SampleBatch::default();
         let mut g = rng();
         for _ in 0..1000 {
@@ -562,7 +543,7 @@ mod tests {
         let n = 10u32;
         let alpha = 0.7;
         let prio = |k: u64| 0.1 + (k * k) as f64;
-        let mut r = filled(n, Sampling::Prioritized, alpha, prio);
+        let mut r = filled(n, alpha, prio);
         // Computed here from the raw priorities, independently of the tree.
         let pa: Vec<f64> = (0..n as u64).map(|k| prio(k).powf(alpha)).collect();
         let sum: f64 = pa.iter().sum();
@@ -599,7 +580,7 @@ mod tests {
 
     #[test]
     fn bad_priorities_are_rejected_and_nothing_applies() {
-        let mut r = filled(8, Sampling::Prioritized, 0.6, |k| 1.0 + k as f64);
+        let mut r = filled(8, 0.6, |k| 1.0 + k as f64);
         let before: Vec<f64> = (0..8).map(|s| r.priority(s)).collect();
         let (total, max) = (r.total_priority(), r.max_priority());
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1e-9] {
@@ -643,7 +624,7 @@ mod tests {
 
     #[test]
     fn stale_keys_are_skipped_and_counted() {
-        let mut r = Replay::new(2, &cfg(4, Sampling::Prioritized, 1.0));
+        let mut r = Replay::new(2, &cfg(4, 1.0));
         r.insert(&rows(0..4)).unwrap();
         let mut out = SampleBatch::default();
         let mut g = rng();
@@ -666,28 +647,8 @@ mod tests {
     }
 
     #[test]
-    fn uniform_mode_is_uniform_with_unit_weights() {
-        let n = 16;
-        // Very unequal priorities, which uniform sampling must ignore.
-        let mut r = filled(n, Sampling::Uniform, 0.6, |k| 1.0 + 100.0 * k as f64);
-        let mut out = SampleBatch::default();
-        let mut g = rng();
-        let mut counts = vec![0u64; n as usize];
-        for _ in 0..20_000 {
-            r.sample(16, 1.0, &mut g, &mut out).unwrap();
-            assert!(out.weights.iter().all(|&w| w == 1.0));
-            assert!(out.probabilities.iter().all(|&p| p == 1.0 / 16.0));
-            for &s in &out.indices {
-                counts[s] += 1;
-            }
-        }
-        let chi2 = chi_square(&counts, &[1.0 / 16.0; 16]);
-        assert!(chi2 < CHI2_15_P001, "χ² = {chi2}");
-    }
-
-    #[test]
     fn empty_zero_total_and_bad_beta_are_errors() {
-        let mut r = Replay::new(2, &cfg(4, Sampling::Prioritized, 0.6));
+        let mut r = Replay::new(2, &cfg(4, 0.6));
         let mut out = SampleBatch::default();
         let mut g = rng();
         assert_eq!(r.sample(4, 0.4, &mut g, &mut out), Err(ReplayError::Empty));
@@ -716,7 +677,7 @@ mod tests {
 
     #[test]
     fn warm_sample_does_not_reallocate() {
-        let mut r = filled(64, Sampling::Prioritized, 0.6, |k| 1.0 + k as f64);
+        let mut r = filled(64, 0.6, |k| 1.0 + k as f64);
         let mut out = SampleBatch::with_capacity(32, 2);
         let mut g = rng();
         let ptrs = |o: &SampleBatch| (o.rows.as_ptr(), o.indices.as_ptr(), o.weights.as_ptr());
@@ -731,7 +692,7 @@ mod tests {
 
     #[test]
     fn beta_anneals_linearly_and_clamps() {
-        let r = Replay::new(1, &cfg(4, Sampling::Prioritized, 0.6));
+        let r = Replay::new(1, &cfg(4, 0.6));
         assert_eq!(r.beta_at(0.0), 0.4);
         assert!((r.beta_at(0.5) - 0.7).abs() < 1e-12);
         assert_eq!(r.beta_at(1.0), 1.0);
@@ -742,7 +703,7 @@ mod tests {
 
     #[test]
     fn replay_tree_rebuilds_periodically() {
-        let mut r = filled(32, Sampling::Prioritized, 0.6, |_| 1.0);
+        let mut r = filled(32, 0.6, |_| 1.0);
         let before = r.tree().rebuilds();
         let keys: Vec<Key> = (0..32).collect();
         let p = vec![2.0; 32];
@@ -755,7 +716,7 @@ mod tests {
 
     #[test]
     fn memory_at_default_capacity() {
-        let r = Replay::new(284, &cfg(65536, Sampling::Prioritized, 0.6));
+        let r = Replay::new(284, &cfg(65536, 0.6));
         assert_eq!(r.memory_bytes(), 74_448_896 + 2 * 2 * 65536 * 8);
     }
 }

@@ -1,7 +1,7 @@
 //! Checkpoints: every network, target network and Adam moment in one safetensors file with
-//! PyTorch-style names (`agents.0.critic.1.weight`, shape [out, in]; a shared actor is
-//! `shared.actor…`, once), and the run's state in JSON (config, fingerprint, counters,
-//! schedules). The replay is not saved: a resumed run refills it (min_size_to_sample).
+//! PyTorch-style names (`agents.0.critic.1.weight`, shape [out, in]), and the run's state in
+//! JSON (config, fingerprint, counters, the episodes it trains to, schedules). The replay is
+//! not saved: a resumed run refills it (min_size_to_sample).
 //!
 //! The two files change together: a checkpoint is written whole into `checkpoint.new/` (files
 //! and directory fsynced), then `checkpoint/` becomes `checkpoint.old/`, `checkpoint.new/`
@@ -18,9 +18,9 @@ use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
 use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::nn::{Mlp, MlpShape};
-use uavnes_shared::{ActorMap, Config, Dims};
+use uavnes_shared::{Config, Dims};
 
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 pub const MODEL_FILE: &str = "checkpoint/model.safetensors";
 pub const STATE_FILE: &str = "checkpoint/state.json";
 const DIR: &str = "checkpoint";
@@ -93,6 +93,9 @@ pub struct State {
     pub config_fingerprint: String,
     pub run_seed: u64,
     pub counters: Counters,
+    /// The episodes the run trains to (`--episodes`, or `train.episodes`): where a resumed run
+    /// stops.
+    pub target_episodes: u64,
     pub adam_steps: Vec<[u64; 2]>,
     pub actor_lr: f64,
     pub critic_lr: f64,
@@ -147,15 +150,6 @@ fn bytes(x: &[f32]) -> Vec<u8> {
     x.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
-/// Tensor prefix of actor network `k`: its agent's, or `shared` for the one all agents share.
-fn actor_prefix(map: ActorMap, k: usize) -> String {
-    if map.shared {
-        "shared".to_string()
-    } else {
-        format!("agents.{k}")
-    }
-}
-
 /// Safetensors entries of a network, its target and its Adam moments under `prefix.name`.
 fn trained_tensors(
     prefix: &str,
@@ -194,14 +188,9 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
 pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
     let m = &learner.maddpg;
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (k, a) in m.actors.iter().enumerate() {
-        trained_tensors(&actor_prefix(m.actor_map, k), "actor", a, &mut tensors);
-    }
-    for (i, c) in m.critics.iter().enumerate() {
+    for (i, (a, c)) in m.actors.iter().zip(&m.critics).enumerate() {
+        trained_tensors(&format!("agents.{i}"), "actor", a, &mut tensors);
         trained_tensors(&format!("agents.{i}"), "critic", c, &mut tensors);
-    }
-    for (i, c) in m.critics2.iter().enumerate() {
-        trained_tensors(&format!("agents.{i}"), "critic2", c, &mut tensors);
     }
     let views: Vec<(String, TensorView<'_>)> = tensors
         .iter()
@@ -219,13 +208,12 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
         config_fingerprint: format!("{:016x}", learner.config.fingerprint()),
         run_seed: learner.run_seed,
         counters: learner.counters,
-        adam_steps: (0..m.n_agents())
-            .map(|i| {
-                [
-                    m.actor_of(i).opt.step_count(),
-                    m.critics[i].opt.step_count(),
-                ]
-            })
+        target_episodes: learner.target_episodes,
+        adam_steps: m
+            .actors
+            .iter()
+            .zip(&m.critics)
+            .map(|(a, c)| [a.opt.step_count(), c.opt.step_count()])
             .collect(),
         actor_lr: f64::from(m.actors[0].opt.lr()),
         critic_lr: f64::from(m.critics[0].opt.lr()),
@@ -308,10 +296,7 @@ pub struct TrainedActors {
     pub run_seed: u64,
     pub dims: Dims,
     pub shape: MlpShape,
-    /// Which network of `params` each agent acts with.
-    pub map: ActorMap,
-    /// Every actor network's parameters, network after network (as the learner publishes
-    /// them).
+    /// Every actor network's parameters, agent after agent (as the learner publishes them).
     pub params: Vec<f32>,
     pub weights_version: u64,
     pub episodes: u64,
@@ -323,20 +308,22 @@ pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
     let (state, config) = read_run(run_dir)?;
     let dims = Dims::from_config(&config);
     let shape = crate::maddpg::actor_shape(&config, dims.obs);
-    let map = ActorMap::from_config(&config);
     let (p, blob) = read_model(run_dir)?;
     let st = parse_model(&blob, &p)?;
-    let mut params = Vec::with_capacity(map.n_params(&shape));
-    for k in 0..map.n_nets() {
-        let prefix = format!("{}.actor", actor_prefix(map, k));
-        params.extend(read_net(&st, &prefix, &shape.sizes, &p)?);
+    let mut params = Vec::with_capacity(shape.n_params() * dims.n_uavs);
+    for i in 0..dims.n_uavs {
+        params.extend(read_net(
+            &st,
+            &format!("agents.{i}.actor"),
+            &shape.sizes,
+            &p,
+        )?);
     }
     Ok(TrainedActors {
         config,
         run_seed: state.run_seed,
         dims,
         shape,
-        map,
         params,
         weights_version: state.counters.weights_version,
         episodes: state.counters.episodes,
@@ -470,22 +457,14 @@ pub fn load(run_dir: &Path, learner: &mut Learner) -> Result<(), CheckpointError
             expected: m.n_agents(),
         });
     }
-    // Actor network k's first agent is agent k (shared or not): its step count is k's.
-    let map = m.actor_map;
-    for (k, a) in m.actors.iter_mut().enumerate() {
-        let (steps, lr) = (state.adam_steps[k][0], state.actor_lr);
-        load_trained(&st, &actor_prefix(map, k), "actor", a, steps, lr, &p)?;
-    }
-    for (i, c) in m.critics.iter_mut().enumerate() {
-        let (steps, lr) = (state.adam_steps[i][1], state.critic_lr);
-        load_trained(&st, &format!("agents.{i}"), "critic", c, steps, lr, &p)?;
-    }
-    // Q_i² steps with Q_i on every update: the same count.
-    for (i, c) in m.critics2.iter_mut().enumerate() {
-        let (steps, lr) = (state.adam_steps[i][1], state.critic_lr);
-        load_trained(&st, &format!("agents.{i}"), "critic2", c, steps, lr, &p)?;
+    for (i, (a, c)) in m.actors.iter_mut().zip(&mut m.critics).enumerate() {
+        let prefix = format!("agents.{i}");
+        let [actor_steps, critic_steps] = state.adam_steps[i];
+        load_trained(&st, &prefix, "actor", a, actor_steps, state.actor_lr, &p)?;
+        load_trained(&st, &prefix, "critic", c, critic_steps, state.critic_lr, &p)?;
     }
     learner.counters = state.counters;
+    learner.target_episodes = state.target_episodes;
     learner.maddpg.updates = state.counters.updates;
     Ok(())
 }

@@ -84,12 +84,8 @@ impl Health {
                     if !priorities.iter().all(|p| p.is_finite()) {
                         Some("non-finite priority".to_string())
                     } else if let Some(i) = (0..maddpg.n_agents()).position(|i| {
-                        !all_finite(maddpg.actor_of(i).net.params())
+                        !all_finite(maddpg.actors[i].net.params())
                             || !all_finite(maddpg.critics[i].net.params())
-                            || maddpg
-                                .critics2
-                                .get(i)
-                                .is_some_and(|q| !all_finite(q.net.params()))
                     }) {
                         Some(format!("non-finite parameters of agent {i} after the step"))
                     } else {
@@ -126,8 +122,7 @@ impl Health {
     fn save(&mut self, maddpg: &Maddpg) {
         self.snapshot_updates = maddpg.updates;
         let nets = maddpg.actors.iter().chain(&maddpg.critics);
-        let nets = nets.chain(&maddpg.critics2);
-        let count = maddpg.actors.len() + maddpg.critics.len() + maddpg.critics2.len();
+        let count = maddpg.actors.len() + maddpg.critics.len();
         if self.snapshot.len() != count {
             self.snapshot = nets.cloned().collect();
             return;
@@ -139,7 +134,7 @@ impl Health {
 
     fn restore(&self, maddpg: &mut Maddpg) {
         let nets = maddpg.actors.iter_mut().chain(&mut maddpg.critics);
-        for (a, s) in nets.chain(&mut maddpg.critics2).zip(&self.snapshot) {
+        for (a, s) in nets.zip(&self.snapshot) {
             copy_trained(a, s);
         }
         maddpg.updates = self.snapshot_updates;

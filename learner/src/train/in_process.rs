@@ -11,7 +11,7 @@ use std::time::Duration;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::nn::MlpShape;
 use uavnes_shared::wire::MAX_EPISODES_PER_BATCH;
-use uavnes_shared::{ActorMap, Config, RowLayout};
+use uavnes_shared::{Config, RowLayout};
 
 struct Weights {
     version: u64,
@@ -93,7 +93,6 @@ fn actor_thread(
     stop: &AtomicBool,
 ) {
     let n_envs = c.train.envs_per_actor as usize;
-    let map = ActorMap::from_config(c);
     let first = loop {
         if stop.load(Ordering::SeqCst) {
             return;
@@ -104,12 +103,14 @@ fn actor_thread(
             Err(RecvTimeoutError::Disconnected) => return,
         }
     };
-    let Ok(mut nets) = ActorNets::from_flat(shape, map, &first.params, first.version) else {
+    let Ok(mut nets) =
+        ActorNets::from_flat(shape, layout.dims.n_uavs, &first.params, first.version)
+    else {
         return;
     };
     let mut rollout = Rollout::new(c, layout.clone(), id, run_seed, n_envs);
     rollout.set_explore(first.explore);
-    let steps_per_batch = rollout.decisions_per_batch(c.ipc.batch_rows as usize);
+    let steps_per_batch = rollout.steps_per_batch(c.ipc.batch_rows as usize);
     let mut seq = 0;
     // The version of the last batch sent (lockstep: one batch per version).
     let mut sent_version = 0;

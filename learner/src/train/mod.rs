@@ -18,7 +18,7 @@ use metrics::{MetricsWriter, Totals};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use transport::{Sink, Transport, WeightsMsg};
-use uavnes_shared::config::{LrSchedule, OnFull};
+use uavnes_shared::config::OnFull;
 use uavnes_shared::nn::MlpShape;
 use uavnes_shared::streams::{Stream, StreamRng, rng};
 use uavnes_shared::{Config, RowLayout};
@@ -54,6 +54,8 @@ pub struct Learner {
     pub replay: Replay,
     pub limiter: RateLimiter,
     pub counters: Counters,
+    /// The episodes this run trains to (kept in its checkpoint, so a resume goes on to it).
+    pub target_episodes: u64,
     pub run_dir: PathBuf,
     /// The training-curve figures (PNG and SVG) drawn at the end of [`Learner::run`].
     pub training_figures: Vec<PathBuf>,
@@ -72,6 +74,7 @@ impl Learner {
         let b = config.maddpg.batch_size as usize;
         let limiter = RateLimiter::new(&config.rate_limiter, b, config.replay.capacity as usize)
             .context("rate limiter settings")?;
+        let target_episodes = config.train.episodes;
         Ok(Learner {
             batch: SampleBatch::with_capacity(b, layout.len),
             sample_rng: rng(run_seed, Stream::Replay, 0),
@@ -83,6 +86,7 @@ impl Learner {
             replay,
             limiter,
             counters: Counters::default(),
+            target_episodes,
             run_dir,
             training_figures: Vec::new(),
             priorities: Vec::new(),
@@ -183,17 +187,9 @@ impl Learner {
                     self.counters.updates,
                     self.counters.wall_s,
                 )?;
-                let e = self.counters.episodes;
-                let lr_a = lr_at(
-                    self.config.maddpg.actor_lr,
-                    &self.config.maddpg.lr_schedule,
-                    e,
-                );
-                let lr_c = lr_at(
-                    self.config.maddpg.critic_lr,
-                    &self.config.maddpg.lr_schedule,
-                    e,
-                );
+                let (e, m) = (self.counters.episodes, &self.config.maddpg);
+                let lr_a = lr_at(m.actor_lr, m.lr_decay_episode, m.lr_decay_factor, e);
+                let lr_c = lr_at(m.critic_lr, m.lr_decay_episode, m.lr_decay_factor, e);
                 self.maddpg.set_learning_rates(lr_a, lr_c);
                 // Lockstep publishes once per round, below; its weights carry the flag.
                 if e == self.config.noise.off_after_episode && !lockstep {
@@ -242,10 +238,7 @@ impl Learner {
         self.counters.wall_s = start.elapsed().as_secs_f64();
         metrics.flush()?;
         self.checkpoint()?;
-        let decay = match self.config.maddpg.lr_schedule {
-            LrSchedule::StepDecay { at_episode, .. } => Some(at_episode),
-            _ => None,
-        };
+        let decay = Some(self.config.maddpg.lr_decay_episode);
         self.training_figures =
             crate::figures::training_curve(&self.run_dir.join("metrics.csv"), &self.run_dir, decay)
                 .context("training-curve figure")?;
@@ -394,7 +387,7 @@ impl Learner {
     /// One guarded update (see [`health`]): `None` when it was refused.
     pub fn update_once(&mut self) -> anyhow::Result<Option<UpdateStats>> {
         let b = self.config.maddpg.batch_size as usize;
-        let progress = self.counters.episodes as f64 / self.config.train.episodes.max(1) as f64;
+        let progress = self.counters.episodes as f64 / self.config.replay.beta_episodes as f64;
         let beta = self.replay.beta_at(progress);
         self.replay
             .sample(b, beta, &mut self.sample_rng, &mut self.batch)?;

@@ -81,7 +81,7 @@ impl ConfigBuilder {
                     path: origin.clone(),
                     message: one_line(&e.to_string()),
                 })?;
-            check_layer(&defaults, &layer, origin, "", false)?;
+            check_layer(&defaults, &layer, origin, "")?;
             merge(&mut tree, layer);
             steps.push((origin.clone(), tree.clone()));
         }
@@ -112,10 +112,6 @@ impl ConfigBuilder {
     }
 }
 
-/// Tagged tables: their keys depend on `kind`, so keys the default variant lacks are left to
-/// serde (and a layer that names another `kind` replaces the table instead of merging into it).
-const OPEN_TABLES: &[&str] = &["maddpg.lr_schedule"];
-
 /// Refuses a key the defaults do not have, or a value of another type than the default's, and
 /// names the key and where it came from (serde's message has neither).
 fn check_layer(
@@ -123,7 +119,6 @@ fn check_layer(
     layer: &Table,
     origin: &str,
     prefix: &str,
-    open: bool,
 ) -> Result<(), ConfigError> {
     for (key, value) in layer {
         let path = if prefix.is_empty() {
@@ -132,9 +127,6 @@ fn check_layer(
             format!("{prefix}.{key}")
         };
         let Some(default) = defaults.get(key) else {
-            if open {
-                continue; // serde knows this variant's fields
-            }
             return Err(ConfigError::UnknownKey {
                 origin: origin.to_string(),
                 key: path,
@@ -149,11 +141,7 @@ fn check_layer(
             });
         }
         if let (Value::Table(d), Value::Table(l)) = (default, value) {
-            let open = OPEN_TABLES.contains(&path.as_str());
-            // Another variant of a tagged table has other fields: serde checks those.
-            if !(open && l.get("kind").is_some_and(|k| Some(k) != d.get("kind"))) {
-                check_layer(d, l, origin, &path, open)?;
-            }
+            check_layer(d, l, origin, &path)?;
         }
     }
     Ok(())
@@ -190,11 +178,7 @@ fn kind_name(v: &Value) -> &'static str {
 fn merge(base: &mut Table, layer: Table) {
     for (key, value) in layer {
         match (base.get_mut(&key), value) {
-            (Some(Value::Table(b)), Value::Table(l))
-                if !l.get("kind").is_some_and(|k| Some(k) != b.get("kind")) =>
-            {
-                merge(b, l)
-            }
+            (Some(Value::Table(b)), Value::Table(l)) => merge(b, l),
             (_, v) => {
                 base.insert(key, v);
             }

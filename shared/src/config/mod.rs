@@ -211,9 +211,6 @@ pub struct Observation {
     pub nearest_users: u32,
     pub radius_m: f64,
     pub demand_scale_mbps: f64,
-    /// Nearest unserved cells appended to o_i (0: the paper's o_i exactly).
-    #[serde(default)]
-    pub clusters: u32,
     /// d₀ of the offset encoding Δ/(‖Δ‖ + d₀) of observed users and cells (m); 0: the paper's
     /// Δ / half-width.
     #[serde(default)]
@@ -235,9 +232,6 @@ pub struct Reward {
     pub w_coverage: f64,
     /// ω2.
     pub w_energy: f64,
-    /// Whose coverage an agent is trained on (evaluation always reports eq. 19).
-    #[serde(default)]
-    pub coverage: RewardCoverage,
     /// β of potential-based shaping (envsim's `shaping`): the critics learn
     /// r_i + γΦ_i(s') − Φ_i(s) with Φ_i = β ω1 ĉ_i / (1 − γ), ĉ_i the coverage UAV i's position
     /// and power promise under the mean channel. 0: eq. 19 as the paper trains on it.
@@ -252,23 +246,6 @@ pub struct Reward {
     pub shaping_margin: f64,
 }
 
-/// The coverage term of the reward the critics learn.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RewardCoverage {
-    /// C_i(t), the users UAV i serves: eq. 19 as the paper writes it.
-    #[default]
-    Own,
-    /// C(t) = Σ_i C_i(t), the fleet's coverage (the objective of P1) with the agent's own
-    /// energy term: leaving a cluster a partner also covers costs the leaver nothing.
-    Team,
-    /// C(t) − C_{−i}(t), the fleet's coverage less what it would be with UAV i silent: agent
-    /// i's own contribution to P1's objective (a difference reward, Wolpert & Tumer 2002). Its
-    /// action moves it exactly as it moves C(t), while the partners' own luck cancels out; a
-    /// UAV that takes users a partner would serve anyway earns nothing for them.
-    Difference,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Baselines {
@@ -276,61 +253,6 @@ pub struct Baselines {
     pub knn_power_fraction: f64,
     pub greedy_headings: u32,
     pub greedy_power_levels: Vec<f64>,
-    /// What QoS-Aware Greedy knows of the channel of the step it acts in.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub greedy_channel: GreedyChannel,
-}
-
-/// The channel QoS-Aware Greedy searches on. SCENARIO.md draws step t's fading before its
-/// actions and lets Greedy search on it; the other two are causal: a UAV that moves 20 m cannot
-/// know the small-scale fading it will find there (docs/experiments.md, session 10).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GreedyChannel {
-    /// Step t's own fading, GBS interference and demands (SCENARIO.md's Greedy).
-    #[default]
-    Current,
-    /// Step t's GBS interference and demands, the UAV links' fading at its mean |h̃|² = 1.
-    MeanFading,
-    /// Step t − 1's links: fading, interference and demands as last measured (on the
-    /// episode's first step, which has none, `MeanFading`).
-    Last,
-}
-
-/// Where actor i's update takes the other agents' actions a_j (j ≠ i) from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PartnerActions {
-    /// The replayed a_j, as MADDPG (Lowe et al. 2017) does.
-    Replay,
-    /// The partners' current policies μ_j(o_j): the centralised policy gradient of FACMAC
-    /// (Peng et al. 2021), which evaluates i's change against what the others do now.
-    Current,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PriorityReduce {
-    /// max_i |δ_i| + ε over the N critics.
-    Max,
-    /// mean_i |δ_i| + ε.
-    Mean,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum LrSchedule {
-    Constant,
-    /// lr · factor from `at_episode` on (the paper: 5 000 of 25 000).
-    StepDecay {
-        at_episode: u64,
-        factor: f64,
-    },
-    /// Cosine from lr down to lr · min_factor over `episodes`.
-    Cosine {
-        episodes: u64,
-        min_factor: f64,
-    },
 }
 
 /// What a centralised critic sees besides the joint action.
@@ -358,65 +280,17 @@ pub struct Maddpg {
     pub batch_size: u32,
     pub actor_grad_clip: f64,
     pub critic_grad_clip: f64,
-    /// λ of the actor penalty λ·mean‖a_i‖² on the tanh outputs, which keeps them off
-    /// saturation (Andrychowicz et al. 2017 use it for DDPG); 0 is the paper's loss.
-    pub action_l2: f64,
-    /// One actor network μ for every UAV instead of one each (parameter sharing, Terry et al.
-    /// 2020): the UAVs are alike and o_i is agent-relative, so μ learns from N× the data.
-    pub share_actor: bool,
-    pub partner_actions: PartnerActions,
     /// λ_T of the actor's λ_T·mean‖μ_i(o_i) − T(o_i)‖² towards the claim teacher T
     /// (envsim's `claim::ClaimTeacher`, a rule of o_i alone; needs `observation.claim`), on the
     /// rows where the critic rates T's action above μ_i's (the Q-filter of Nair et al. 2018).
     /// 0: the paper's loss.
     #[serde(default, skip_serializing_if = "is_default")]
     pub teacher_weight: f64,
-    /// λ_T falls linearly to 0 at this update; 0: λ_T stays.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub teacher_until_update: u64,
-    /// σ̃ of TD3's target policy smoothing (Fujimoto et al. 2018): the target actions a'_j get
-    /// clip(N(0, σ̃²), −c, c) before the critics' targets read them; 0: MADDPG's plain a'_j.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub target_noise: f64,
-    /// c of that clip.
-    #[serde(
-        default = "default_target_noise_clip",
-        skip_serializing_if = "is_default_target_noise_clip"
-    )]
-    pub target_noise_clip: f64,
-    /// d of TD3's delayed policy updates: the actors and every target network step on every
-    /// d-th update, the critics on each; 1: MADDPG.
-    #[serde(
-        default = "default_policy_delay",
-        skip_serializing_if = "is_default_policy_delay"
-    )]
-    pub policy_delay: u32,
-    /// TD3's clipped double Q: a second critic Q_i² per agent, trained on the same target
-    /// y_i = r_i + γ·min(Q'_i¹, Q'_i²); the actor ascends Q_i¹. false: MADDPG's one critic.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub twin_critics: bool,
-    /// α of advantage learning (Baird 1999; Bellemare et al. 2016, "Increasing the action
-    /// gap"): y_i = r_i + γ Q'_i(x', a') − α (Q'_i(x, a_i ← μ'_i(o_i)) − Q'_i(x, a)). The fixed
-    /// point lowers every action by α times its gap to the target policy's, so Q_i separates
-    /// actions more while the noise of r and Q'(x') stays as it was. 0: MADDPG's target.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub advantage_learning: f64,
-    /// k: each decision a_i = μ_i(o_i) (plus its exploration noise) is held for k env steps
-    /// (action repeat, Mnih et al. 2015; a macro-action of one decision): one replay row per
-    /// decision, carrying r = Σ_{j<k} γ^j r_{t+j} and o_{t+k}, and the targets bootstrap with
-    /// γ^k. A decision then moves the return k times as much as one step's does. 1: the paper's
-    /// one decision per step.
-    #[serde(
-        default = "default_action_repeat",
-        skip_serializing_if = "is_default_action_repeat"
-    )]
-    pub action_repeat: u32,
     /// n: n-step returns (Sutton 1988; Ape-X DDPG and D4PG use n = 5). A replay row carries
-    /// decision t's o_t and a_t, R = Σ_{m<n} γ^{km} r_{t+m} over the next n decisions (each
-    /// decision's own r as above) and o_{t+n}, and its target bootstraps with γ^{kn}. Near the
-    /// episode's end the window stops at T: fewer decisions, and a discount to match (the
-    /// row's `discount` column). The intermediate decisions are the behaviour policy's, as in
-    /// Ape-X. 1: the paper's one-step targets.
+    /// step t's o_t and a_t, R = Σ_{m<n} γ^m r_{t+m} and o_{t+n}, and its target bootstraps
+    /// with γ^n. Near the episode's end the window stops at T: fewer steps, and a discount to
+    /// match (the row's `discount` column). The intermediate actions are the behaviour
+    /// policy's, as in Ape-X. 1: the paper's one-step targets.
     #[serde(default = "default_n_step", skip_serializing_if = "is_default_n_step")]
     pub n_step: u32,
     /// Critics read the joint observation as the joint action leaves it (envsim's
@@ -426,14 +300,11 @@ pub struct Maddpg {
     /// before the move). false: MADDPG's (o, a).
     #[serde(default, skip_serializing_if = "is_default")]
     pub critic_afterstate: bool,
-    /// Layer normalisation (no gain, no bias) between each hidden layer of the critics and its
-    /// ReLU (`shared::nn::Norm::Layer`). No parameter is added, so checkpoints keep their
-    /// tensors. false: the paper's plain MLP.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub critic_layer_norm: bool,
-    pub priority: PriorityReduce,
     pub updates_per_publish: u32,
-    pub lr_schedule: LrSchedule,
+    /// The episode from which both learning rates are multiplied by `lr_decay_factor` (the
+    /// paper halves them at 5 000 of its 25 000 episodes).
+    pub lr_decay_episode: u64,
+    pub lr_decay_factor: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -450,24 +321,19 @@ pub struct Noise {
     pub off_after_episode: u64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Sampling {
-    Prioritized,
-    Uniform,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Replay {
     pub capacity: u32,
-    pub sampling: Sampling,
     /// α.
     pub alpha: f64,
-    /// β at the first update.
+    /// β at the first episode.
     pub beta_start: f64,
-    /// β at the last update.
+    /// β at `beta_episodes` episodes and after.
     pub beta_end: f64,
+    /// Episodes over which β rises linearly from `beta_start` to `beta_end`: the paper's
+    /// budget, whatever a run's own length (a 1 000-episode run ends at β = 0.424).
+    pub beta_episodes: u64,
     /// ε.
     pub epsilon: f64,
 }
@@ -597,22 +463,6 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()
 }
 
-fn default_target_noise_clip() -> f64 {
-    0.5
-}
-
-fn is_default_target_noise_clip(v: &f64) -> bool {
-    *v == default_target_noise_clip()
-}
-
-fn default_policy_delay() -> u32 {
-    1
-}
-
-fn is_default_policy_delay(v: &u32) -> bool {
-    *v == default_policy_delay()
-}
-
 fn default_true() -> bool {
     true
 }
@@ -635,12 +485,4 @@ fn default_n_step() -> u32 {
 
 fn is_default_n_step(v: &u32) -> bool {
     *v == default_n_step()
-}
-
-fn default_action_repeat() -> u32 {
-    1
-}
-
-fn is_default_action_repeat(v: &u32) -> bool {
-    *v == default_action_repeat()
 }

@@ -1,6 +1,6 @@
 //! One error per bad field, so a user fixes a config in one go.
 
-use super::{Config, CriticInput, LrSchedule, OnFull, TrafficKind};
+use super::{Config, CriticInput, OnFull, TrafficKind};
 
 /// Most UAVs an observation, a wire header and the per-UAV statistics are laid out for.
 pub const MAX_UAVS: u32 = 16;
@@ -256,12 +256,6 @@ impl Config {
         c.positive("observation.radius_m", o.radius_m);
         c.positive("observation.demand_scale_mbps", o.demand_scale_mbps);
         c.non_negative("observation.offset_scale_m", o.offset_scale_m);
-        c.range(
-            "observation.clusters",
-            f64::from(o.clusters),
-            0.0,
-            crate::dims::MAX_CLUSTERS as f64,
-        );
 
         c.non_negative("reward.w_coverage", self.reward.w_coverage);
         c.non_negative("reward.w_energy", self.reward.w_energy);
@@ -312,29 +306,14 @@ impl Config {
         c.at_least_one("maddpg.batch_size", m.batch_size.into());
         c.positive("maddpg.actor_grad_clip", m.actor_grad_clip);
         c.positive("maddpg.critic_grad_clip", m.critic_grad_clip);
-        c.non_negative("maddpg.action_l2", m.action_l2);
         c.non_negative("maddpg.teacher_weight", m.teacher_weight);
-        c.non_negative("maddpg.target_noise", m.target_noise);
-        c.non_negative("maddpg.target_noise_clip", m.target_noise_clip);
-        c.at_least_one("maddpg.policy_delay", m.policy_delay.into());
-        c.range("maddpg.advantage_learning", m.advantage_learning, 0.0, 0.99);
-        c.at_least_one("maddpg.action_repeat", m.action_repeat.into());
-        if m.action_repeat > 0 && !self.episode.steps.is_multiple_of(m.action_repeat) {
-            c.inconsistent(
-                "maddpg.action_repeat",
-                format!(
-                    "must divide episode.steps ({}): every held decision ends inside its episode",
-                    self.episode.steps
-                ),
-            );
-        }
         c.at_least_one("maddpg.n_step", m.n_step.into());
-        let decisions = self.episode.steps / m.action_repeat.max(1);
-        if m.n_step > decisions {
+        if m.n_step > self.episode.steps {
             c.inconsistent(
                 "maddpg.n_step",
                 format!(
-                    "spans more decisions than an episode has ({decisions} = episode.steps / maddpg.action_repeat)"
+                    "spans more steps than an episode has (episode.steps = {})",
+                    self.episode.steps
                 ),
             );
         }
@@ -363,12 +342,6 @@ impl Config {
                     .into(),
             );
         }
-        if self.observation.climb && m.action_repeat > 1 {
-            c.inconsistent(
-                "observation.climb",
-                "suggests one step's move, not one held for maddpg.action_repeat steps: set maddpg.action_repeat = 1".into(),
-            );
-        }
         if self.observation.climb && m.critic_afterstate {
             c.inconsistent(
                 "observation.climb",
@@ -383,19 +356,7 @@ impl Config {
             );
         }
         c.at_least_one("maddpg.updates_per_publish", m.updates_per_publish.into());
-        match m.lr_schedule {
-            LrSchedule::Constant => {}
-            LrSchedule::StepDecay { factor, .. } => {
-                c.range("maddpg.lr_schedule.factor", factor, 0.0, 1.0)
-            }
-            LrSchedule::Cosine {
-                episodes,
-                min_factor,
-            } => {
-                c.at_least_one("maddpg.lr_schedule.episodes", episodes);
-                c.range("maddpg.lr_schedule.min_factor", min_factor, 0.0, 1.0);
-            }
-        }
+        c.range("maddpg.lr_decay_factor", m.lr_decay_factor, 0.0, 1.0);
 
         let n = &self.noise;
         c.non_negative("noise.theta", n.theta);
@@ -410,6 +371,7 @@ impl Config {
         c.range("replay.beta_start", r.beta_start, 0.0, 1.0);
         c.range("replay.beta_end", r.beta_end, 0.0, 1.0);
         c.positive("replay.epsilon", r.epsilon);
+        c.at_least_one("replay.beta_episodes", r.beta_episodes);
 
         let rl = &self.rate_limiter;
         c.at_least_one(

@@ -16,29 +16,11 @@ pub enum Head {
     Linear,
 }
 
-/// What sits between a hidden layer's affine map and its ReLU.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub enum Norm {
-    /// Nothing: a = relu(z).
-    #[default]
-    None,
-    /// Layer normalisation without gain or bias (Ba et al. 2016; PyTorch's
-    /// `elementwise_affine = False`): a = relu((z − μ) / √(σ² + ε)), μ and σ² over the row's
-    /// units, ε = [`LAYER_NORM_EPS`]. It adds no parameter, so the flat layout is the same with
-    /// or without it. A fix for critics that fit poorly (Ball et al. 2023; Nauman et al. 2024).
-    Layer,
-}
-
-/// ε of [`Norm::Layer`] (PyTorch's default).
-pub const LAYER_NORM_EPS: f32 = 1e-5;
-
-/// Layer widths `[n_in, h1, …, n_out]`, the head and the hidden layers' normalisation. At least
-/// two sizes, none zero.
+/// Layer widths `[n_in, h1, …, n_out]` and the head. At least two sizes, none zero.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct MlpShape {
     pub sizes: Vec<usize>,
     pub head: Head,
-    pub norm: Norm,
 }
 
 impl MlpShape {
@@ -294,9 +276,6 @@ impl Mlp {
                 }
                 let dst = &mut nxt[..ly.n_out];
                 dense_one(w, bias, src, dst);
-                if self.shape.norm == Norm::Layer {
-                    layer_norm_row(dst);
-                }
                 relu_in_place(dst);
                 std::mem::swap(&mut cur, &mut nxt);
             }
@@ -321,13 +300,7 @@ impl Mlp {
         cache.input.copy_from_slice(x);
         let last = self.layers.len() - 1;
         for (l, ly) in self.layers.iter().enumerate() {
-            let Cache {
-                input,
-                acts,
-                normed,
-                inv_std,
-                ..
-            } = &mut *cache;
+            let Cache { input, acts, .. } = &mut *cache;
             let (done, rest) = acts.split_at_mut(l);
             let src: &[f32] = if l == 0 { input } else { &done[l - 1] };
             let dst = &mut rest[0][..];
@@ -347,13 +320,6 @@ impl Mlp {
             if l == last {
                 head_in_place(self.shape.head, dst);
             } else {
-                if self.shape.norm == Norm::Layer {
-                    // z ← n = (z − μ)/σ̂, kept for the backward, then a = relu(n).
-                    for (row, inv) in dst.chunks_exact_mut(ly.n_out).zip(inv_std[l].iter_mut()) {
-                        *inv = layer_norm_row(row);
-                    }
-                    normed[l].copy_from_slice(dst);
-                }
                 relu_in_place(dst);
             }
         }
@@ -421,7 +387,7 @@ impl Mlp {
         d_input: Option<(&mut [f32], Range<usize>)>,
     ) {
         assert!(
-            cache.valid && cache.sizes == self.shape.sizes && cache.norm == self.shape.norm,
+            cache.valid && cache.sizes == self.shape.sizes,
             "backward: the cache holds no forward of a {:?} network",
             self.shape.sizes
         );
@@ -441,8 +407,6 @@ impl Mlp {
         let Cache {
             input,
             acts,
-            normed,
-            inv_std,
             delta,
             delta_prev,
             ..
@@ -504,16 +468,6 @@ impl Mlp {
                 for (d, &a) in delta_prev.iter_mut().zip(a_prev) {
                     *d = if a <= 0.0 { 0.0 } else { *d };
                 }
-                if self.shape.norm == Norm::Layer {
-                    // ∂L/∂n → ∂L/∂z through n = (z − μ)/σ̂.
-                    let rows = delta_prev
-                        .chunks_exact_mut(ly.n_in)
-                        .zip(normed[l - 1].chunks_exact(ly.n_in))
-                        .zip(&inv_std[l - 1]);
-                    for ((d, n), &inv) in rows {
-                        layer_norm_backward_row(d, n, inv);
-                    }
-                }
                 std::mem::swap(delta, delta_prev);
             } else if let Some((dx, cols)) = d_input.take() {
                 // ∂x[:, cols] = δ_1·W_1[:, cols]: the column block of W_1 is a strided view.
@@ -531,51 +485,12 @@ impl Mlp {
     }
 }
 
-/// n = (z − μ)/√(σ² + ε) over one row, in place; returns 1/√(σ² + ε). σ² is the biased
-/// variance (1/H Σ (z − μ)²), as in Ba et al. (2016) and PyTorch.
-///
-/// Four vectorised passes; the sums go through [`sum`] and [`dot`], since a serial f32 sum of
-/// each row made the critics' update 1.7× slower.
-fn layer_norm_row(z: &mut [f32]) -> f32 {
-    let h = z.len() as f32;
-    let mean = sum(z) / h;
-    z.iter_mut().for_each(|x| *x -= mean);
-    let inv = 1.0 / (dot(z, z) / h + LAYER_NORM_EPS).sqrt();
-    z.iter_mut().for_each(|x| *x *= inv);
-    inv
-}
-
-/// ∂L/∂z from g = ∂L/∂n, in place: ∂z = (1/σ̂)·(g − mean(g) − n·mean(g ⊙ n)), the layer-norm
-/// Jacobian (μ and σ̂ depend on every z of the row).
-fn layer_norm_backward_row(g: &mut [f32], n: &[f32], inv_std: f32) {
-    let h = g.len() as f32;
-    let mean_g = sum(g) / h;
-    let mean_gn = dot(g, n) / h;
-    for (g, &n) in g.iter_mut().zip(n) {
-        *g = inv_std * (*g - mean_g - n * mean_gn);
-    }
-}
-
 /// y = W·x + b for one row.
 fn dense_one(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let n_in = x.len();
     for ((yo, row), &bo) in y.iter_mut().zip(w.chunks_exact(n_in)).zip(b) {
         *yo = bo + dot(row, x);
     }
-}
-
-/// Σ v with eight independent partial sums, as [`dot`].
-fn sum(v: &[f32]) -> f32 {
-    const L: usize = 8;
-    let c = v.chunks_exact(L);
-    let tail: f32 = c.remainder().iter().sum();
-    let mut acc = [0.0f32; L];
-    for x in c {
-        for i in 0..L {
-            acc[i] += x[i];
-        }
-    }
-    acc.iter().sum::<f32>() + tail
 }
 
 /// Eight independent partial sums, so the loop vectorises (and is not one serial add chain).
@@ -642,17 +557,12 @@ impl Scratch {
 pub struct Cache {
     /// Shape and batch of the forward held, checked by `backward`.
     sizes: Vec<usize>,
-    norm: Norm,
     batch: usize,
     valid: bool,
     /// Copy of the input: ∂W_1 needs it, and the caller's slice is not borrowed past `forward`.
     input: Vec<f32>,
     /// acts[l] = output of layer l after its activation, batch × sizes[l + 1].
     acts: Vec<Vec<f32>>,
-    /// With [`Norm::Layer`], per hidden layer: the normalised n before the ReLU (batch × width)
-    /// and 1/σ̂ per row (batch); empty otherwise.
-    normed: Vec<Vec<f32>>,
-    inv_std: Vec<Vec<f32>>,
     delta: Vec<f32>,
     delta_prev: Vec<f32>,
 }
@@ -669,28 +579,11 @@ impl Cache {
             self.sizes.extend_from_slice(sizes);
         }
         self.batch = batch;
-        self.norm = shape.norm;
         self.valid = true;
         self.input.resize(batch * sizes[0], 0.0);
         self.acts.resize_with(sizes.len() - 1, Vec::new);
         for (a, &n) in self.acts.iter_mut().zip(&sizes[1..]) {
             a.resize(batch * n, 0.0);
-        }
-        let hidden = if shape.norm == Norm::Layer {
-            sizes.len() - 2
-        } else {
-            0
-        };
-        self.normed.resize_with(hidden, Vec::new);
-        self.inv_std.resize_with(hidden, Vec::new);
-        for ((n, inv), &w) in self
-            .normed
-            .iter_mut()
-            .zip(&mut self.inv_std)
-            .zip(&sizes[1..])
-        {
-            n.resize(batch * w, 0.0);
-            inv.resize(batch, 0.0);
         }
     }
 
@@ -699,8 +592,6 @@ impl Cache {
     pub(super) fn buffers(&self) -> Vec<(*const f32, usize)> {
         let mut v = vec![(self.input.as_ptr(), self.input.capacity())];
         v.extend(self.acts.iter().map(|a| (a.as_ptr(), a.capacity())));
-        v.extend(self.normed.iter().map(|a| (a.as_ptr(), a.capacity())));
-        v.extend(self.inv_std.iter().map(|a| (a.as_ptr(), a.capacity())));
         v.push((self.delta.as_ptr(), self.delta.capacity()));
         v.push((self.delta_prev.as_ptr(), self.delta_prev.capacity()));
         v

@@ -18,7 +18,7 @@ mod mlp;
 mod tests;
 
 pub use gemm::Kernel;
-pub use mlp::{Cache, Head, HeadInit, LAYER_NORM_EPS, Mlp, MlpShape, NnError, Norm, Scratch};
+pub use mlp::{Cache, Head, HeadInit, Mlp, MlpShape, NnError, Scratch};
 
 /// Soft target update θ′ ← τ·θ + (1 − τ)·θ′ (Lillicrap et al. 2016, Algorithm 1), elementwise
 /// over flat parameter vectors.

@@ -10,14 +10,9 @@ fn rng(seed: u64) -> Xoshiro256PlusPlus {
 }
 
 fn shape(sizes: &[usize], head: Head) -> MlpShape {
-    shape_norm(sizes, head, Norm::None)
-}
-
-fn shape_norm(sizes: &[usize], head: Head, norm: Norm) -> MlpShape {
     MlpShape {
         sizes: sizes.to_vec(),
         head,
-        norm,
     }
 }
 
@@ -36,8 +31,7 @@ fn random_net(s: &MlpShape, seed: u64) -> Mlp {
 }
 
 /// The reference: f64, straight loops over the documented layout (per layer W n_out × n_in
-/// row-major, then b), sharing no code with the implementation. With `Norm::Layer` each hidden
-/// row is normalised as Ba et al. (2016) write it before the ReLU.
+/// row-major, then b), sharing no code with the implementation.
 fn ref_forward(s: &MlpShape, params: &[f64], x: &[f64], batch: usize) -> Vec<f64> {
     let mut cur = x.to_vec();
     let mut off = 0;
@@ -55,12 +49,6 @@ fn ref_forward(s: &MlpShape, params: &[f64], x: &[f64], batch: usize) -> Vec<f64
                 for i in 0..ni {
                     zs[o] += w[o * ni + i] * cur[r * ni + i];
                 }
-            }
-            if l + 1 < n_layers && s.norm == Norm::Layer {
-                let mean = zs.iter().sum::<f64>() / no as f64;
-                let var = zs.iter().map(|z| (z - mean).powi(2)).sum::<f64>() / no as f64;
-                let sd = (var + f64::from(LAYER_NORM_EPS)).sqrt();
-                zs.iter_mut().for_each(|z| *z = (*z - mean) / sd);
             }
             for (o, &z) in zs.iter().enumerate() {
                 next[r * no + o] = if l + 1 < n_layers {
@@ -171,18 +159,14 @@ const GRAD_SHAPES: &[(&[usize], usize)] = &[
     (&[4, 20, 7], 9),      // a hidden layer above nalgebra's small-dimension threshold
 ];
 
-/// Every weight and bias of every layer, and every input, for both heads, both kernels, with
-/// and without layer norm, and several shapes incl. batches > 1, against f64 finite
-/// differences of the f64 reference.
+/// Every weight and bias of every layer, and every input, for both heads, both kernels and
+/// several shapes incl. batches > 1, against f64 finite differences of the f64 reference.
 #[test]
 fn backward_matches_finite_differences() {
     for kernel in Kernel::ALL {
-        for (head, norm) in [Head::Tanh, Head::Linear]
-            .into_iter()
-            .flat_map(|h| [(h, Norm::None), (h, Norm::Layer)])
-        {
+        for head in [Head::Tanh, Head::Linear] {
             for (k, &(sizes, batch)) in GRAD_SHAPES.iter().enumerate() {
-                let s = shape_norm(sizes, head, norm);
+                let s = shape(sizes, head);
                 let case = gradient_case(&s, batch, 100 + k as u64, kernel);
                 // Per layer, W and b separately, so a failure names the block.
                 let mut off = 0;
@@ -196,7 +180,7 @@ fn backward_matches_finite_differences() {
                             worst_ratio(&case.grad[range.clone()], &case.fd_params[range.clone()]);
                         assert!(
                             ratio <= 1.0,
-                            "{kernel:?} {head:?} {norm:?} {sizes:?} batch {batch}: layer {l} {what}[{i}]: analytic {} vs fd {} ({ratio:.1}× tolerance)",
+                            "{kernel:?} {head:?} {sizes:?} batch {batch}: layer {l} {what}[{i}]: analytic {} vs fd {} ({ratio:.1}× tolerance)",
                             case.grad[range.start + i],
                             case.fd_params[range.start + i]
                         );
@@ -206,7 +190,7 @@ fn backward_matches_finite_differences() {
                 let (ratio, i) = worst_ratio(&case.d_input, &case.fd_input);
                 assert!(
                     ratio <= 1.0,
-                    "{kernel:?} {head:?} {norm:?} {sizes:?} batch {batch}: d_input[{i}]: {} vs {} ({ratio:.1}×)",
+                    "{kernel:?} {head:?} {sizes:?} batch {batch}: d_input[{i}]: {} vs {} ({ratio:.1}×)",
                     case.d_input[i],
                     case.fd_input[i]
                 );
@@ -230,12 +214,8 @@ fn gradient_check_detects_a_small_error() {
 
 #[test]
 fn forward_matches_reference() {
-    for (head, norm) in [
-        (Head::Tanh, Norm::None),
-        (Head::Linear, Norm::None),
-        (Head::Linear, Norm::Layer),
-    ] {
-        let s = shape_norm(&[10, 16, 16, 3], head, norm);
+    for head in [Head::Tanh, Head::Linear] {
+        let s = shape(&[10, 16, 16, 3], head);
         let net = random_net(&s, 3);
         let mut r = rng(4);
         let x = uniform(&mut r, 7 * 10, 1.0);
@@ -247,7 +227,7 @@ fn forward_matches_reference() {
             for (g, w) in got.iter().zip(&want) {
                 assert!(
                     (f64::from(*g) - w).abs() <= 1e-5 * (1.0 + w.abs()),
-                    "{kernel:?} {head:?} {norm:?}: {g} vs {w}"
+                    "{kernel:?} {head:?}: {g} vs {w}"
                 );
             }
         }
@@ -257,14 +237,12 @@ fn forward_matches_reference() {
 /// The actor's single-row path and the learner's batch path compute the same function.
 #[test]
 fn forward_one_equals_batch_row() {
-    for (sizes, head, norm) in [
-        (&[45usize, 128, 128, 3][..], Head::Tanh, Norm::None),
-        (&[30, 64, 1][..], Head::Linear, Norm::None),
-        (&[5, 2][..], Head::Tanh, Norm::None),
-        (&[45, 128, 128, 3][..], Head::Tanh, Norm::Layer),
-        (&[30, 64, 1][..], Head::Linear, Norm::Layer),
+    for (sizes, head) in [
+        (&[45usize, 128, 128, 3][..], Head::Tanh),
+        (&[30, 64, 1][..], Head::Linear),
+        (&[5, 2][..], Head::Tanh),
     ] {
-        let s = shape_norm(sizes, head, norm);
+        let s = shape(sizes, head);
         let net = Mlp::new(s.clone(), &mut rng(11));
         let batch = 6;
         let x = uniform(&mut rng(12), batch * net.n_in(), 2.0);
@@ -281,7 +259,7 @@ fn forward_one_equals_batch_row() {
             for (o, (&a, &b)) in out.iter().zip(&ys[r * net.n_out()..]).enumerate() {
                 assert!(
                     (a - b).abs() <= 2e-6 * (1.0 + b.abs()),
-                    "{sizes:?} {norm:?} row {r} out {o}: {a} vs {b}"
+                    "{sizes:?} row {r} out {o}: {a} vs {b}"
                 );
             }
         }
@@ -375,38 +353,11 @@ fn backward_after_forward_of_another_shape_panics() {
     b.backward(&mut cache, &[0.0; 2], &mut vec![0.0; b.n_params()], None);
 }
 
-/// Layer norm adds no parameter, so two nets of the same sizes but another norm share a
-/// layout; the cache still knows which one it holds.
-#[test]
-#[should_panic(expected = "holds no forward")]
-fn backward_after_forward_without_layer_norm_panics() {
-    let plain = random_net(&shape(&[3, 4, 2], Head::Linear), 1);
-    let normed = Mlp::from_params(
-        shape_norm(&[3, 4, 2], Head::Linear, Norm::Layer),
-        plain.params().to_vec(),
-    )
-    .unwrap();
-    let mut cache = Cache::new();
-    plain.forward(&[0.0; 3], 1, &mut cache);
-    normed.backward(
-        &mut cache,
-        &[0.0; 2],
-        &mut vec![0.0; normed.n_params()],
-        None,
-    );
-}
-
 /// Once warmed up at a batch size, neither forward nor backward touches the allocator: every
 /// buffer keeps its address and capacity (also when the batch then shrinks and comes back).
 #[test]
 fn cache_does_not_reallocate_once_warm() {
-    for norm in [Norm::None, Norm::Layer] {
-        cache_does_not_reallocate_once_warm_with(norm);
-    }
-}
-
-fn cache_does_not_reallocate_once_warm_with(norm: Norm) {
-    let s = shape_norm(&[20, 32, 16, 3], Head::Tanh, norm);
+    let s = shape(&[20, 32, 16, 3], Head::Tanh);
     let net = random_net(&s, 2);
     let x = uniform(&mut rng(3), 64 * 20, 1.0);
     let d = uniform(&mut rng(4), 64 * 3, 1.0);
@@ -424,7 +375,7 @@ fn cache_does_not_reallocate_once_warm_with(norm: Norm) {
             &mut grad,
             Some(&mut dx[..batch * 20]),
         );
-        assert_eq!(cache.buffers(), warm, "{norm:?} batch {batch}");
+        assert_eq!(cache.buffers(), warm, "batch {batch}");
     }
 }
 
