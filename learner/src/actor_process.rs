@@ -2,7 +2,7 @@
 //! iceoryx2, waits for weights, and streams transition batches written straight into shared
 //! memory until the learner says stop, disappears, or a signal arrives.
 //!
-//! Order of calls (see `uavnes_shared::wire`): node -> control client -> transitions publisher
+//! Order of calls (see `uavnes_wire`): node -> control client -> transitions publisher
 //! and weights subscriber (both before the Join, so the learner's subscriber attaches at once
 //! and the weights' history reaches us at Accept) -> Join -> `wait_connected` -> weights
 //! version >= 1 -> loop. Without `--id` a first Join with `ANY_ACTOR` (from a short-lived
@@ -21,16 +21,15 @@ use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::SignalHandlingMode;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_envsim::evaluation::EpisodeStats as EnvEpisodeStats;
-use uavnes_shared::wire::{
-    self, Control, ControlClient, EpisodeRecord, MAX_EPISODES_PER_BATCH, NodeRole, Recv,
-    RefuseReason, RunId, TransitionPublisher, WeightsSubscriber, WireError, WireParams,
-};
 use uavnes_shared::{Config, RowLayout};
+use uavnes_wire::{
+    Control, ControlClient, EpisodeRecord, MAX_EPISODES_PER_BATCH, NodeRole, Recv, RefuseReason,
+    RunId, TransitionPublisher, WeightsSubscriber, WireError, WireParams,
+};
 
 use crate::maddpg::actor_shape;
-use crate::signals;
-use crate::supervisor;
 use crate::train::ipc::record_of;
+use uavnes_wire::signals;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
@@ -117,7 +116,7 @@ fn map_refusal(run: &RunId, ours: u64, e: WireError) -> ActorError {
 pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let run = &opts.run;
     let cfg = &opts.config;
-    let params = WireParams::from_config(cfg);
+    let params = WireParams::from_config(cfg, uavnes_shared::RowLayout::from_config(cfg).len);
     params.validate()?;
     let fp = params.fingerprint;
     let layout = RowLayout::from_config(cfg);
@@ -126,20 +125,22 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let n_params = shape.n_params() * n_agents;
     // The learner answers within one iteration; allow for a slow update or a busy machine.
     let timeout = params.control_timeout.max(Duration::from_secs(5)) * 2;
-    if !supervisor::learner_alive(run)? {
+    if !uavnes_wire::run::learner_alive(run)? {
         return Err(ActorError::NoLearner { run: run.clone() });
     }
     let id = match opts.id {
         Some(id) => id,
         None => {
-            let tmp = wire::create_node_with(run, NodeRole::Cli, SignalHandlingMode::Disabled)?;
+            let tmp =
+                uavnes_wire::create_node_with(run, NodeRole::Cli, SignalHandlingMode::Disabled)?;
             let ctl = ControlClient::open(&tmp, run, &params)?;
             ctl.request_id(fp, timeout)
                 .map_err(|e| map_refusal(run, fp, e))?
                 .actor_id
         }
     };
-    let node = wire::create_node_with(run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
+    let node =
+        uavnes_wire::create_node_with(run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
     let ctl = ControlClient::open(&node, run, &params)?;
     let tx = match TransitionPublisher::create(&node, run, id, &params) {
         Ok(tx) => tx,
@@ -222,7 +223,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
         if check_learner {
             check_learner = false;
             // Removes a dead learner's ports, so its subscriber disappears from our service.
-            wire::cleanup_dead(&node);
+            uavnes_wire::cleanup_dead(&node);
             if tx.refresh_peers() == 0 {
                 break ActorExit::LearnerGone;
             }
@@ -301,6 +302,6 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     } else {
         Duration::ZERO
     };
-    supervisor::remove_run_files_if_last(run, wait);
+    uavnes_wire::run::remove_run_files_if_last(run, wait);
     Ok(report)
 }

@@ -29,8 +29,8 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, bounded};
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder, ipc};
-use uavnes_shared::wire::{
-    self, NodeRole, Recv, RunId, TransitionPublisher, TransitionSubscriber, WeightsPublisher,
+use uavnes_wire::{
+    NodeRole, Recv, RunId, TransitionPublisher, TransitionSubscriber, WeightsPublisher,
     WeightsSubscriber, WireParams, monotonic_ns,
 };
 
@@ -297,7 +297,8 @@ fn iox(
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicU64::new(0));
     let window = Arc::new(Window::default());
-    let node = wire::create_node_with(&run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
+    let node =
+        uavnes_wire::create_node_with(&run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
     let mut producers = Vec::new();
     for id in 0..actors as u32 {
         let (run, p, stop, ready, window) = (
@@ -309,8 +310,11 @@ fn iox(
         );
         producers.push(thread::spawn(move || -> anyhow::Result<u64> {
             let mut cpu = CpuSampler::default();
-            let node =
-                wire::create_node_with(&run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
+            let node = uavnes_wire::create_node_with(
+                &run,
+                NodeRole::Actor(id),
+                SignalHandlingMode::Disabled,
+            )?;
             let tx = TransitionPublisher::create(&node, &run, id, &p)?;
             ready.fetch_add(1, Ordering::SeqCst);
             tx.wait_connected(Duration::from_secs(5))?;
@@ -426,7 +430,7 @@ fn iox(
     drop(subs);
     drop(ws);
     drop(node);
-    crate::supervisor::remove_run_files_if_last(&run, Duration::from_secs(1));
+    uavnes_wire::run::remove_run_files_if_last(&run, Duration::from_secs(1));
     Ok((tally, lost, send_lat))
 }
 
@@ -680,7 +684,8 @@ fn memcpy(spec: &BenchSpec, batch_rows: usize, duration: Duration, ring: &mut Ri
 fn weights(spec: &BenchSpec, actors: usize, broadcasts: usize) -> anyhow::Result<WeightsLatency> {
     let run = bench_run_id("w");
     let p = wire_params(spec, 1, actors);
-    let node = wire::create_node_with(&run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
+    let node =
+        uavnes_wire::create_node_with(&run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
     let publisher = WeightsPublisher::create(&node, &run, &p, spec.n_params)?;
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicU64::new(0));
@@ -696,8 +701,11 @@ fn weights(spec: &BenchSpec, actors: usize, broadcasts: usize) -> anyhow::Result
         );
         let n = spec.n_params;
         handles.push(thread::spawn(move || -> anyhow::Result<()> {
-            let node =
-                wire::create_node_with(&run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
+            let node = uavnes_wire::create_node_with(
+                &run,
+                NodeRole::Actor(id),
+                SignalHandlingMode::Disabled,
+            )?;
             let sub = WeightsSubscriber::open(&node, &run, &p, Some(n))?;
             let mut local = vec![0f32; n];
             ready.fetch_add(1, Ordering::SeqCst);
@@ -752,7 +760,7 @@ fn weights(spec: &BenchSpec, actors: usize, broadcasts: usize) -> anyhow::Result
     }
     drop(publisher);
     drop(node);
-    crate::supervisor::remove_run_files_if_last(&run, Duration::from_secs(1));
+    uavnes_wire::run::remove_run_files_if_last(&run, Duration::from_secs(1));
     Ok(WeightsLatency {
         actors,
         n_params: spec.n_params,

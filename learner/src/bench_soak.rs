@@ -18,14 +18,14 @@ use anyhow::Context;
 use serde::Serialize;
 use uavnes_shared::Config;
 use uavnes_shared::config::OnFull;
-use uavnes_shared::wire::{self, RunId, WireParams};
+use uavnes_wire::{RunId, WireParams};
 
 use crate::evaluation_report::write_atomic;
-use crate::signals;
-use crate::supervisor::{self, Spawner};
+use crate::supervisor::Spawner;
 use crate::train::Learner;
 use crate::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView, Request, SharedView};
 use crate::train::transport::TransportError;
+use uavnes_wire::signals;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -118,10 +118,10 @@ fn open_fds() -> u64 {
 /// (allocated bytes, files) of the run in /dev/shm.
 fn shm_of(run: &RunId) -> (u64, u64) {
     use std::os::unix::fs::MetadataExt;
-    let files = wire::run_files(run).unwrap_or_default();
+    let files = uavnes_wire::run_files(run).unwrap_or_default();
     let shm: Vec<&PathBuf> = files
         .iter()
-        .filter(|p| p.starts_with(wire::SHM_DIR))
+        .filter(|p| p.starts_with(uavnes_wire::SHM_DIR))
         .collect();
     let bytes = shm
         .iter()
@@ -157,12 +157,12 @@ pub fn run(
     run_dir: &Path,
     mut log: impl FnMut(&str),
 ) -> anyhow::Result<SoakReport> {
-    let run = supervisor::new_run_id();
+    let run = uavnes_wire::run::new_run_id();
     std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let config_path = std::path::absolute(run_dir.join("config.toml"))?;
     write_atomic(&config_path, config.to_toml().as_bytes())?;
     let mut learner = Learner::new(config.clone(), spec.seed, run_dir.to_path_buf())?;
-    let params = WireParams::from_config(config);
+    let params = WireParams::from_config(config, uavnes_shared::RowLayout::from_config(config).len);
     let n_params = learner.maddpg.actor_params_len();
     let most = spec.actors + spec.extra;
     anyhow::ensure!(
@@ -170,7 +170,7 @@ pub fn run(
         "--actors + --extra = {most} exceeds ipc.max_actors = {}",
         config.ipc.max_actors
     );
-    supervisor::check_shm_space(&params, n_params, most as usize)?;
+    uavnes_wire::run::check_shm_space(&params, n_params, most as usize)?;
     signals::install();
     let mut transport = IpcTransport::start(IpcOptions {
         run: run.clone(),
@@ -305,9 +305,9 @@ fn report(
     // Shared memory and descriptors follow the number of actors connected at the moment:
     // compare samples taken with the same number (the most frequent one).
     let after: Vec<&Sample> = samples.iter().filter(|x| x.t_s >= spec.warmup_s).collect();
-    let mut counts = [0usize; wire::MAX_ACTORS + 1];
+    let mut counts = [0usize; uavnes_wire::MAX_ACTORS + 1];
     for x in &after {
-        counts[(x.actors as usize).min(wire::MAX_ACTORS)] += 1;
+        counts[(x.actors as usize).min(uavnes_wire::MAX_ACTORS)] += 1;
     }
     let modal = (0..counts.len()).max_by_key(|&k| counts[k]).unwrap_or(0) as u32;
     let judged: Vec<&Sample> = after

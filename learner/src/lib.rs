@@ -18,6 +18,5 @@ pub mod optim;
 pub mod policy_evaluation;
 pub mod rate_limiter;
 pub mod replay;
-pub mod signals;
 pub mod supervisor;
 pub mod train;

@@ -1,5 +1,5 @@
-//! What both ends of the uavnes wire agree on: the configuration, the dimensions and the flat
-//! layout of one transition, the random streams, and the MLP.
+//! The plain types every part of uavnes agrees on: the configuration, the dimensions and the
+//! flat layout of one transition, the random streams, durable file writes, and the MLP.
 
 pub mod config;
 pub mod dims;
@@ -10,4 +10,3 @@ pub use config::Config;
 pub use dims::Dims;
 pub use transition::RowLayout;
 pub mod nn;
-pub mod wire;

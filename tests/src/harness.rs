@@ -408,8 +408,8 @@ impl Drop for Run {
         if thread::panicking() {
             // The processes are killed by then (Procs are declared after the Run).
             thread::sleep(Duration::from_millis(100));
-            if let Ok(run) = uavnes_shared::wire::RunId::new(&self.id) {
-                let _ = uavnes_shared::wire::remove_run_files(&run);
+            if let Ok(run) = uavnes_wire::RunId::new(&self.id) {
+                let _ = uavnes_wire::remove_run_files(&run);
             }
         } else {
             let _ = std::fs::remove_dir_all(&self.dir);

@@ -2,9 +2,9 @@
 
 use super::ConfigArgs;
 use crate::actor_process::{ActorExit, ActorOptions, run_actor};
-use crate::signals;
 use clap::Args;
-use uavnes_shared::wire::RunId;
+use uavnes_wire::RunId;
+use uavnes_wire::signals;
 
 #[derive(Debug, Args)]
 pub struct ActorArgs {

@@ -4,12 +4,11 @@
 use super::ConfigArgs;
 use crate::bench_ipc::{self, BenchResult, BenchSpec};
 use crate::maddpg::actor_shape;
-use crate::supervisor;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
 use uavnes_shared::RowLayout;
-use uavnes_shared::wire::{MAX_ACTORS, WireParams};
+use uavnes_wire::{MAX_ACTORS, WireParams};
 
 #[derive(Debug, Args)]
 pub struct BenchIpcArgs {
@@ -67,10 +66,10 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
         ring_rows >= max_rows,
         "--ring-rows must hold at least one batch"
     );
-    let mut params = WireParams::from_config(&c);
+    let mut params = WireParams::from_config(&c, uavnes_shared::RowLayout::from_config(&c).len);
     params.max_batch_rows = max_rows;
     let most = *args.actors.iter().max().expect("non-empty");
-    supervisor::check_shm_space(&params, n_params, most)?;
+    uavnes_wire::run::check_shm_space(&params, n_params, most)?;
     let spec = BenchSpec {
         row_len: layout.len,
         ring_rows,

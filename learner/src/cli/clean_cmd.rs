@@ -3,7 +3,7 @@
 //! its actors together. A run with a live process is never touched: that is refused.
 
 use clap::Args;
-use uavnes_shared::wire::{self, RunId};
+use uavnes_wire::RunId;
 
 #[derive(Debug, Args)]
 pub struct CleanArgs {
@@ -17,7 +17,7 @@ pub struct CleanArgs {
 
 /// Processes of the run that may be alive, as "pid 12 (uavnes/r/learner)".
 fn live_processes(run: &RunId) -> anyhow::Result<Vec<String>> {
-    Ok(wire::run_nodes(run)?
+    Ok(uavnes_wire::run_nodes(run)?
         .into_iter()
         .filter(|n| n.may_be_alive())
         .map(|n| {
@@ -31,7 +31,7 @@ fn live_processes(run: &RunId) -> anyhow::Result<Vec<String>> {
 }
 
 fn remove(run: &RunId) -> anyhow::Result<usize> {
-    let report = wire::remove_run_files(run)?;
+    let report = uavnes_wire::remove_run_files(run)?;
     for f in &report.files_removed {
         println!("removed {}", f.display());
     }
@@ -59,14 +59,14 @@ pub fn run(args: &CleanArgs) -> anyhow::Result<()> {
         remove(&run)?;
         return Ok(());
     }
-    let runs = wire::runs_with_files();
+    let runs = uavnes_wire::runs_with_files();
     if runs.is_empty() {
         println!("no run has files left");
         return Ok(());
     }
     for run in runs {
         let live = live_processes(&run)?;
-        let files = wire::run_files(&run)?.len();
+        let files = uavnes_wire::run_files(&run)?.len();
         if !live.is_empty() {
             println!(
                 "run {run}: live ({}), {files} file(s); skipped",

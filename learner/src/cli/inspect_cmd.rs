@@ -3,16 +3,13 @@
 //! rate and rate limiter, and the run's shared-memory segments. Rates are differences of two
 //! snapshots (the learner publishes every 0.5 s), so `--json` waits for two.
 
-use crate::signals;
-use crate::supervisor;
 use anyhow::Context;
 use clap::Args;
 use iceoryx2::prelude::SignalHandlingMode;
 use std::time::{Duration, Instant};
 use uavnes_shared::Config;
-use uavnes_shared::wire::{
-    self, LearnerStats, MAX_ACTORS, NodeRole, Recv, RunId, StatsSubscriber, WireParams,
-};
+use uavnes_wire::signals;
+use uavnes_wire::{LearnerStats, MAX_ACTORS, NodeRole, Recv, RunId, StatsSubscriber, WireParams};
 
 #[derive(Debug, Args)]
 pub struct InspectArgs {
@@ -35,10 +32,10 @@ struct Segment {
 }
 
 fn segments(run: &RunId) -> Vec<Segment> {
-    let mut out: Vec<Segment> = wire::run_files(run)
+    let mut out: Vec<Segment> = uavnes_wire::run_files(run)
         .unwrap_or_default()
         .into_iter()
-        .filter(|p| p.starts_with(wire::SHM_DIR))
+        .filter(|p| p.starts_with(uavnes_wire::SHM_DIR))
         .map(|p| Segment {
             bytes: std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0),
             name: p
@@ -142,7 +139,7 @@ fn snapshot_json(prev: &LearnerStats, cur: &LearnerStats, run: &RunId) -> serde_
         "rows_per_s": r.per_s(prev.rows_received, cur.rows_received),
         "rows_dropped": cur.rows_dropped,
         "batches_rejected": cur.batches_rejected,
-        "batches_rejected_by_cause": wire::RejectCause::ALL
+        "batches_rejected_by_cause": uavnes_wire::RejectCause::ALL
             .iter()
             .map(|c| (c.name().to_string(), cur.batches_rejected_by_cause[*c as usize].into()))
             .collect::<serde_json::Map<String, serde_json::Value>>(),
@@ -274,7 +271,7 @@ fn render(v: &serde_json::Value) -> String {
 pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
     let run = RunId::new(&args.run)?;
     anyhow::ensure!(
-        supervisor::learner_alive(&run)?,
+        uavnes_wire::run::learner_alive(&run)?,
         "run {run} is not running (no live learner; check the id `uavnes train` printed)"
     );
     anyhow::ensure!(
@@ -283,14 +280,15 @@ pub fn run(args: &InspectArgs) -> anyhow::Result<()> {
     );
     signals::install();
     let result = watch(&run, args);
-    supervisor::remove_run_files_if_last(&run, Duration::ZERO);
+    uavnes_wire::run::remove_run_files_if_last(&run, Duration::ZERO);
     result
 }
 
 fn watch(run: &RunId, args: &InspectArgs) -> anyhow::Result<()> {
-    let node = wire::create_node_with(run, NodeRole::Inspect, SignalHandlingMode::Disabled)?;
+    let node = uavnes_wire::create_node_with(run, NodeRole::Inspect, SignalHandlingMode::Disabled)?;
     // The stats service's settings do not depend on the run's config; any params open it.
-    let params = WireParams::from_config(&Config::default_scenario());
+    let c = Config::default_scenario();
+    let params = WireParams::from_config(&c, uavnes_shared::RowLayout::from_config(&c).len);
     let sub = StatsSubscriber::open(&node, run, &params, None)
         .with_context(|| format!("attaching to the stats of run {run}"))?;
     let wait = Duration::from_secs(3);
@@ -313,7 +311,7 @@ fn watch(run: &RunId, args: &InspectArgs) -> anyhow::Result<()> {
             if signals::requested().is_some() {
                 return Ok(());
             }
-            if !supervisor::learner_alive(run)? {
+            if !uavnes_wire::run::learner_alive(run)? {
                 println!("run {run} ended");
                 return Ok(());
             }
@@ -333,7 +331,7 @@ fn watch(run: &RunId, args: &InspectArgs) -> anyhow::Result<()> {
         prev = cur;
         if last_alive_check.elapsed() > Duration::from_secs(2) {
             last_alive_check = Instant::now();
-            if !supervisor::learner_alive(run)? {
+            if !uavnes_wire::run::learner_alive(run)? {
                 println!("run {run} ended");
                 return Ok(());
             }

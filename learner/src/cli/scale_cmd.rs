@@ -1,11 +1,10 @@
 //! `uavnes scale --run RUN --actors K`: asks the learner to spawn or stop actors.
 
-use crate::supervisor;
 use anyhow::Context;
 use clap::Args;
 use iceoryx2::prelude::SignalHandlingMode;
 use std::time::Duration;
-use uavnes_shared::wire::{self, ControlClient, MAX_ACTORS, NodeRole, RunId};
+use uavnes_wire::{ControlClient, MAX_ACTORS, NodeRole, RunId};
 
 #[derive(Debug, Args)]
 pub struct ScaleArgs {
@@ -25,11 +24,12 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
         args.actors
     );
     anyhow::ensure!(
-        supervisor::learner_alive(&run)?,
+        uavnes_wire::run::learner_alive(&run)?,
         "run {run} has no live learner (not started, or already finished)"
     );
     {
-        let node = wire::create_node_with(&run, NodeRole::Cli, SignalHandlingMode::Disabled)?;
+        let node =
+            uavnes_wire::create_node_with(&run, NodeRole::Cli, SignalHandlingMode::Disabled)?;
         let ctl = ControlClient::open_existing(&node, &run, Duration::from_secs(3))
             .with_context(|| format!("opening the control services of run {run}"))?;
         let answer = ctl
@@ -45,6 +45,6 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<()> {
             answer.target_actors
         );
     }
-    supervisor::remove_run_files_if_last(&run, Duration::ZERO);
+    uavnes_wire::run::remove_run_files_if_last(&run, Duration::ZERO);
     Ok(())
 }

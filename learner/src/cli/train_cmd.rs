@@ -1,8 +1,7 @@
 use super::ConfigArgs;
 use crate::evaluation_report::write_atomic;
 use crate::policy_evaluation::{actors_of, evaluate_run};
-use crate::signals;
-use crate::supervisor::{self, Spawner};
+use crate::supervisor::Spawner;
 use crate::train::checkpoint;
 use crate::train::in_process::InProcess;
 use crate::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView};
@@ -14,7 +13,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use uavnes_shared::Config;
-use uavnes_shared::wire::{RunId, WireParams};
+use uavnes_wire::signals;
+use uavnes_wire::{RunId, WireParams};
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -116,7 +116,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let interrupted = if args.in_process {
         train_in_process(args, &config, &mut learner, target, seed, &run_dir)?
     } else {
-        let run = run_id.unwrap_or_else(supervisor::new_run_id);
+        let run = run_id.unwrap_or_else(uavnes_wire::run::new_run_id);
         train_ipc(args, &config, &mut learner, target, seed, &run_dir, run)?
     };
     if let Some(sig) = interrupted {
@@ -293,9 +293,9 @@ fn train_ipc(
         args.actors,
         config.ipc.max_actors
     );
-    let params = WireParams::from_config(config);
+    let params = WireParams::from_config(config, uavnes_shared::RowLayout::from_config(config).len);
     let n_params = learner.maddpg.actor_params_len();
-    supervisor::check_shm_space(&params, n_params, args.actors as usize)?;
+    uavnes_wire::run::check_shm_space(&params, n_params, args.actors as usize)?;
     let exe = std::env::current_exe().context("locating this executable to spawn actors")?;
     let config_path = std::path::absolute(run_dir.join("config.toml"))
         .context("absolute path of the run's config.toml")?;

@@ -10,8 +10,8 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 use uavnes_actor::{ActorNets, Rollout};
 use uavnes_shared::nn::MlpShape;
-use uavnes_shared::wire::MAX_EPISODES_PER_BATCH;
 use uavnes_shared::{Config, RowLayout};
+use uavnes_wire::MAX_EPISODES_PER_BATCH;
 
 struct Weights {
     version: u64,
@@ -178,8 +178,8 @@ impl Source for InProcess {
         max_batches: usize,
         f: &mut dyn FnMut(&BatchMeta, &[f32]),
     ) -> Result<usize, TransportError> {
-        if let Some(sig) = crate::signals::requested() {
-            return Err(TransportError::Interrupted(crate::signals::name(sig)));
+        if let Some(sig) = uavnes_wire::signals::requested() {
+            return Err(TransportError::Interrupted(uavnes_wire::signals::name(sig)));
         }
         let mut n = 0;
         let first = match self.batches.recv_timeout(timeout) {
@@ -209,8 +209,8 @@ impl Source for InProcess {
 
     /// SIGINT / SIGTERM (when `signals::install` ran) end the run, received or not.
     fn maintain(&mut self) -> Result<(), TransportError> {
-        match crate::signals::requested() {
-            Some(sig) => Err(TransportError::Interrupted(crate::signals::name(sig))),
+        match uavnes_wire::signals::requested() {
+            Some(sig) => Err(TransportError::Interrupted(uavnes_wire::signals::name(sig))),
             None => Ok(()),
         }
     }

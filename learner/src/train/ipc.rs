@@ -1,5 +1,5 @@
 //! The learner's side of multi-process training over iceoryx2: [`IpcTransport`] implements
-//! [`Source`] and [`Sink`] over the services of `uavnes_shared::wire`, so `Learner::run` drives
+//! [`Source`] and [`Sink`] over the services of `uavnes_wire`, so `Learner::run` drives
 //! actor processes exactly as it drives the in-process threads.
 //!
 //! One thread does everything (iceoryx2 `ipc` ports are `!Send`): `Learner::run` calls
@@ -30,15 +30,15 @@ use iceoryx2::prelude::{
 use serde::Serialize;
 use uavnes_envsim::evaluation::EpisodeStats as EnvEpisodeStats;
 use uavnes_shared::Config;
-use uavnes_shared::wire::{
-    self, ANY_ACTOR, Control, ControlServer, EpisodeRecord, LearnerStats, MAX_ACTORS, NodeRole,
-    Recv, RefuseReason, RunId, StatsPublisher, TransitionSubscriber, WeightsPublisher, WireError,
+use uavnes_wire::{
+    ANY_ACTOR, Control, ControlServer, EpisodeRecord, LearnerStats, MAX_ACTORS, NodeRole, Recv,
+    RefuseReason, RunId, StatsPublisher, TransitionSubscriber, WeightsPublisher, WireError,
     WireParams,
 };
 
 use super::transport::{BatchMeta, Sink, Source, TransportError, WeightsMsg};
-use crate::signals;
 use crate::supervisor::{self, Children, Reaped, Spawner, SupervisorError};
+use uavnes_wire::signals;
 
 /// Period of the housekeeping (reaping, liveness, stats); also the longest single wait.
 pub const HOUSEKEEPING: Duration = Duration::from_millis(100);
@@ -314,7 +314,7 @@ pub struct IpcTransport {
     failed_before_join: Option<String>,
     weights_version: u64,
     batches_rejected: u64,
-    rejected_by_cause: [u64; wire::REJECT_CAUSES],
+    rejected_by_cause: [u64; uavnes_wire::REJECT_CAUSES],
     shm_estimate: u64,
     n_params: usize,
     /// Processes spawned so far per actor id (the next one's generation).
@@ -332,13 +332,16 @@ impl IpcTransport {
     /// Removes what a dead run with the same id left, creates the run's services, and spawns
     /// `opts.actors` actors (they join while training starts).
     pub fn start(opts: IpcOptions) -> Result<IpcTransport, IpcError> {
-        let params = WireParams::from_config(&opts.config);
+        let params = WireParams::from_config(
+            &opts.config,
+            uavnes_shared::RowLayout::from_config(&opts.config).len,
+        );
         params.validate()?;
         // A crashed run with this id (a resume) may still have actors leaving: they exit
         // within a heartbeat of noticing the dead learner. Give them a moment, then refuse.
         let deadline = Instant::now() + RUN_IN_USE_WAIT;
         let leftovers = loop {
-            match wire::remove_run_files(&opts.run) {
+            match uavnes_wire::remove_run_files(&opts.run) {
                 Ok(report) => break report.files_removed.len(),
                 Err(WireError::RunInUse { .. }) if Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(50));
@@ -352,8 +355,11 @@ impl IpcTransport {
                 Err(e) => return Err(e.into()),
             }
         };
-        let node =
-            wire::create_node_with(&opts.run, NodeRole::Learner, SignalHandlingMode::Disabled)?;
+        let node = uavnes_wire::create_node_with(
+            &opts.run,
+            NodeRole::Learner,
+            SignalHandlingMode::Disabled,
+        )?;
         let control = ControlServer::open(&node, &opts.run, &params)?;
         let weights = WeightsPublisher::create(&node, &opts.run, &params, opts.n_params)?;
         let stats = StatsPublisher::create(&node, &opts.run, &params)?;
@@ -392,8 +398,8 @@ impl IpcTransport {
             failed_before_join: None,
             weights_version: 0,
             batches_rejected: 0,
-            rejected_by_cause: [0; wire::REJECT_CAUSES],
-            shm_estimate: supervisor::shm_estimate(&params, opts.n_params, params.max_actors),
+            rejected_by_cause: [0; uavnes_wire::REJECT_CAUSES],
+            shm_estimate: uavnes_wire::run::shm_estimate(&params, opts.n_params, params.max_actors),
             n_params: opts.n_params,
             generations: [0; MAX_ACTORS],
             respawns: [0; MAX_ACTORS],
@@ -524,9 +530,9 @@ impl IpcTransport {
                 return Ok(None);
             }
             let need = target - live.len();
-            let free =
-                supervisor::free_bytes(std::path::Path::new(wire::SHM_DIR)).unwrap_or(u64::MAX);
-            let per = wire::qos::transitions_shm_bytes(&self.params) as u64;
+            let free = uavnes_wire::run::free_bytes(std::path::Path::new(uavnes_wire::SHM_DIR))
+                .unwrap_or(u64::MAX);
+            let per = uavnes_wire::qos::transitions_shm_bytes(&self.params) as u64;
             if free < per * need as u64 {
                 self.say(format!(
                     "scale: /dev/shm has {} MiB free, {need} more actor(s) need about {} MiB; not scaling",
@@ -982,7 +988,7 @@ impl IpcTransport {
         // A SIGKILLed actor is only found dead when somebody looks: this removes its ports
         // (so its publisher count drops to 0) and emits NOTIFIER_DEAD.
         let wire = self.wire.as_mut().expect("wire");
-        let state = wire::cleanup_dead(&wire.node);
+        let state = uavnes_wire::cleanup_dead(&wire.node);
         if state.cleanups > 0 {
             self.cleanup_now = false;
         }
@@ -1307,9 +1313,9 @@ impl IpcTransport {
             }
             self.wire = None; // ports, then the node
         }
-        let ok = supervisor::remove_run_files_if_last(&self.run, Duration::from_secs(2));
+        let ok = uavnes_wire::run::remove_run_files_if_last(&self.run, Duration::from_secs(2));
         if !ok {
-            let alive = wire::run_nodes(&self.run)
+            let alive = uavnes_wire::run_nodes(&self.run)
                 .map(|n| n.iter().filter(|n| n.may_be_alive()).count())
                 .unwrap_or(0);
             if alive > 0 {
@@ -1319,7 +1325,7 @@ impl IpcTransport {
                 ));
             }
         }
-        summary.files_left = wire::run_files(&self.run)
+        summary.files_left = uavnes_wire::run_files(&self.run)
             .unwrap_or_default()
             .iter()
             .map(|p| p.display().to_string())

@@ -9,7 +9,7 @@ mod load;
 mod validate;
 
 pub use load::{ConfigBuilder, DEFAULT_TOML, PRESETS};
-pub use validate::{FieldError, MAX_UAVS};
+pub use validate::{FieldError, MAX_ACTORS, MAX_UAVS};
 
 use serde::{Deserialize, Serialize};
 

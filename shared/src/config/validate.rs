@@ -4,6 +4,8 @@ use super::{Config, CriticInput, OnFull, TrafficKind};
 
 /// Most UAVs an observation, a wire header and the per-UAV statistics are laid out for.
 pub const MAX_UAVS: u32 = 16;
+/// Most actors of one run: the per-actor arrays of the wire's statistics are this long.
+pub const MAX_ACTORS: u32 = 16;
 
 /// A field and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -461,10 +463,10 @@ impl Config {
             );
         }
         // The per-actor arrays of the wire's LearnerStats are this long.
-        if i.max_actors as usize > crate::wire::MAX_ACTORS {
+        if i.max_actors > MAX_ACTORS {
             c.inconsistent(
                 "ipc.max_actors",
-                format!("{} exceeds {}", i.max_actors, crate::wire::MAX_ACTORS),
+                format!("{} exceeds {MAX_ACTORS}", i.max_actors),
             );
         }
         // One batch holds at least one step of every env of an actor.

@@ -27,8 +27,8 @@ fn main() -> ExitCode {
 fn rogue(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
     use std::time::Duration;
     use uavnes_shared::config::ConfigBuilder;
-    use uavnes_shared::wire::{
-        self, ControlClient, MAX_ACTORS, NodeRole, RunId, SignalHandlingMode, TransitionHeader,
+    use uavnes_wire::{
+        ControlClient, MAX_ACTORS, NodeRole, RunId, SignalHandlingMode, TransitionHeader,
         TransitionPublisher, WireParams,
     };
 
@@ -46,9 +46,11 @@ fn rogue(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
         .file(std::path::Path::new(arg("--config")?))?
         .build()?;
     let id: u32 = arg("--id")?.parse()?;
-    let params = WireParams::from_config(&config);
+    let params =
+        WireParams::from_config(&config, uavnes_shared::RowLayout::from_config(&config).len);
     let timeout = Duration::from_secs(10);
-    let node = wire::create_node_with(&run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
+    let node =
+        uavnes_wire::create_node_with(&run, NodeRole::Actor(id), SignalHandlingMode::Disabled)?;
     let ctl = ControlClient::open(&node, &run, &params)?;
     let tx = TransitionPublisher::create(&node, &run, id, &params)?;
     ctl.join(id, params.fingerprint, timeout)?;

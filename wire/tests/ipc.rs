@@ -1,4 +1,4 @@
-//! Real iceoryx2 between threads (and one child process) for the services of `uavnes_shared::wire`.
+//! Real iceoryx2 between threads (and one child process) for the services of `uavnes_wire`.
 //!
 //! Every test uses its own run id (pid + counter + time), so tests run in parallel without
 //! seeing each other, and each ends by checking that no file with its run id is left under
@@ -15,8 +15,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{BackpressureStrategy, LogLevel, set_log_level};
-use uavnes_shared::wire::{
-    self, Control, ControlClient, ControlServer, EpisodeRecord, FORMAT_VERSION, HeaderError,
+use uavnes_wire::{
+    Control, ControlClient, ControlServer, EpisodeRecord, FORMAT_VERSION, HeaderError,
     LearnerStats, NodeRole, Recv, RefuseReason, RunId, StatsPublisher, StatsSubscriber,
     TransitionHeader, TransitionPublisher, TransitionSubscriber, WeightsPublisher,
     WeightsSubscriber, WireError, WireParams, create_node,
@@ -44,7 +44,7 @@ impl std::ops::Deref for TestRun {
 impl Drop for TestRun {
     fn drop(&mut self) {
         if thread::panicking() {
-            let _ = wire::remove_run_files(&self.0);
+            let _ = uavnes_wire::remove_run_files(&self.0);
         }
     }
 }
@@ -89,7 +89,7 @@ fn thread_cpu_ns() -> u64 {
         .unwrap_or(0)
 }
 
-/// Independent of `wire::run_files`: any path whose name contains the run id.
+/// Independent of `uavnes_wire::run_files`: any path whose name contains the run id.
 fn paths_with(dir: &Path, needle: &str, depth: usize, out: &mut Vec<PathBuf>) {
     let Ok(rd) = std::fs::read_dir(dir) else {
         return;
@@ -113,14 +113,14 @@ fn files_with_run_id(run: &RunId) -> Vec<PathBuf> {
 
 /// Call after every node of the run is dropped.
 fn assert_run_clean(run: &RunId) {
-    let left = wire::run_files(run).unwrap();
+    let left = uavnes_wire::run_files(run).unwrap();
     // A cleanly dropped run leaves only iceoryx2's 16-byte node counter segment.
     assert!(
         left.iter()
             .all(|p| p.to_string_lossy().ends_with(".global_mgmt")),
         "unexpected leftovers of {run}: {left:#?}"
     );
-    wire::remove_run_files(run).unwrap();
+    uavnes_wire::remove_run_files(run).unwrap();
     let after = files_with_run_id(run);
     assert!(after.is_empty(), "files of {run} remain: {after:#?}");
 }
@@ -128,7 +128,7 @@ fn assert_run_clean(run: &RunId) {
 // ---------------------------------------------------------------------------------------------
 
 struct LearnerResult {
-    counters: HashMap<u32, wire::SubscriberCounters>,
+    counters: HashMap<u32, uavnes_wire::SubscriberCounters>,
     values_checked: u64,
     bad_values: u64,
 }
@@ -211,7 +211,7 @@ fn learner(run: RunId, p: WireParams, n_actors: usize) -> LearnerResult {
     }
 }
 
-fn actor(run: RunId, p: WireParams, id: u32, batches: u64) -> wire::PublisherCounters {
+fn actor(run: RunId, p: WireParams, id: u32, batches: u64) -> uavnes_wire::PublisherCounters {
     let node = create_node(&run, NodeRole::Actor(id)).unwrap();
     let ctl = ControlClient::open(&node, &run, &p).unwrap();
     let tx = TransitionPublisher::create(&node, &run, id, &p).unwrap();
@@ -420,7 +420,7 @@ fn bad_headers_are_rejected_unread() {
     }
 
     // Hand-made headers through a raw publisher on the same service.
-    let svc = wire::qos::open_transitions(&anode, &run, 1, &p).unwrap();
+    let svc = uavnes_wire::qos::open_transitions(&anode, &run, 1, &p).unwrap();
     let raw = svc
         .publisher_builder()
         .initial_max_slice_len(64 * 5)
@@ -559,7 +559,7 @@ fn weights_late_joiner_gets_the_current_version() {
     ready_rx.recv().unwrap();
     let node = create_node(&run, NodeRole::Actor(0)).unwrap();
     let ws = WeightsSubscriber::open(&node, &run, &p, Some(N)).unwrap();
-    let check = |h: &wire::WeightsHeader, params: &[f32]| {
+    let check = |h: &uavnes_wire::WeightsHeader, params: &[f32]| {
         let ok = params
             .iter()
             .enumerate()
@@ -678,7 +678,7 @@ fn stalled_learner_bounds_send_and_costs_little_cpu() {
     // iceoryx2's AdaptiveWait does alone: 10 000 sched_yield, then 100 µs, then 10 ms sleeps).
     drop((tx, sub));
     let sub = TransitionSubscriber::open(&lnode, &run, 1, &p).unwrap();
-    let svc = wire::qos::open_transitions(&anode, &run, 1, &p).unwrap();
+    let svc = uavnes_wire::qos::open_transitions(&anode, &run, 1, &p).unwrap();
     let raw = svc
         .publisher_builder()
         .initial_max_slice_len(64 * 8)
@@ -885,11 +885,11 @@ fn killed_learner_does_not_hang_the_actor() {
     );
 
     // The dead node is found and its resources removed when somebody looks.
-    let nodes = wire::run_nodes(&run).unwrap();
+    let nodes = uavnes_wire::run_nodes(&run).unwrap();
     assert!(nodes.iter().any(|n| n.state == "dead"), "{nodes:?}");
-    assert_eq!(wire::cleanup_dead(&anode).cleanups, 1);
+    assert_eq!(uavnes_wire::cleanup_dead(&anode).cleanups, 1);
     assert!(
-        wire::run_nodes(&run)
+        uavnes_wire::run_nodes(&run)
             .unwrap()
             .iter()
             .all(|n| n.state == "alive")
@@ -921,7 +921,7 @@ fn killed_actor_is_reported_dead() {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     assert_eq!(sub.take_events().unwrap().dead, 0, "nobody looked yet");
-    assert_eq!(wire::cleanup_dead(&node).cleanups, 1);
+    assert_eq!(uavnes_wire::cleanup_dead(&node).cleanups, 1);
     assert!(
         ctl.take_events().unwrap().dead >= 1,
         "control: notifier_dead_event"
@@ -941,13 +941,13 @@ fn run_files_refuses_while_the_run_is_alive() {
     let run = run_id();
     let node = create_node(&run, NodeRole::Learner).unwrap();
     assert!(matches!(
-        wire::remove_run_files(&run),
+        uavnes_wire::remove_run_files(&run),
         Err(WireError::RunInUse { alive: 1, .. })
     ));
-    assert!(!wire::run_files(&run).unwrap().is_empty());
+    assert!(!uavnes_wire::run_files(&run).unwrap().is_empty());
     // Other runs are invisible to this run's node listing.
     let other = run_id();
-    assert!(wire::run_nodes(&other).unwrap().is_empty());
+    assert!(uavnes_wire::run_nodes(&other).unwrap().is_empty());
     drop(node);
     assert_run_clean(&run);
 }

@@ -77,6 +77,8 @@ mod cleanup;
 mod control;
 mod error;
 pub mod qos;
+pub mod run;
+pub mod signals;
 mod stats;
 mod time;
 mod transitions;
@@ -252,7 +254,7 @@ pub struct WireParams {
     pub fingerprint: u64,
     /// Actor ids are `0..max_actors`, at most [`MAX_ACTORS`].
     pub max_actors: usize,
-    /// f32 values per transition row ([`crate::RowLayout::len`]).
+    /// f32 values per transition row ([`uavnes_shared::RowLayout::len`]).
     pub row_len: usize,
     /// Most rows per batch (sizes each shared-memory chunk).
     pub max_batch_rows: usize,
@@ -268,17 +270,16 @@ pub struct WireParams {
 }
 
 impl WireParams {
-    /// From the run config: `ipc.max_actors`, `ipc.batch_rows`, `ipc.subscriber_buffer`, the row
-    /// layout of its dimensions; `send_timeout` = 10 x `ipc.peer_timeout_ms` (a learner that is
+    /// From the run config and its rows' length: `ipc.max_actors`, `ipc.batch_rows`,
+    /// `ipc.subscriber_buffer`; `send_timeout` = 10 x `ipc.peer_timeout_ms` (a learner that is
     /// alive but stalled that long loses batches, counted), `control_timeout` =
     /// `ipc.peer_timeout_ms`, liveness checked every `ipc.heartbeat_ms / 2` (at least 10 ms).
-    pub fn from_config(cfg: &crate::Config) -> WireParams {
-        let layout = crate::RowLayout::from_config(cfg);
+    pub fn from_config(cfg: &uavnes_shared::Config, row_len: usize) -> WireParams {
         let peer = Duration::from_millis(cfg.ipc.peer_timeout_ms);
         WireParams {
             fingerprint: cfg.fingerprint(),
             max_actors: cfg.ipc.max_actors as usize,
-            row_len: layout.len,
+            row_len,
             max_batch_rows: cfg.ipc.batch_rows as usize,
             subscriber_buffer: cfg.ipc.subscriber_buffer as usize,
             send_timeout: peer * 10,
@@ -394,8 +395,8 @@ mod tests {
 
     #[test]
     fn params_from_default_config() {
-        let cfg = crate::Config::default_scenario();
-        let p = WireParams::from_config(&cfg);
+        let cfg = uavnes_shared::Config::default_scenario();
+        let p = WireParams::from_config(&cfg, uavnes_shared::RowLayout::from_config(&cfg).len);
         p.validate().unwrap();
         assert_eq!(p.fingerprint, cfg.fingerprint());
         assert!(p.max_actors <= MAX_ACTORS);

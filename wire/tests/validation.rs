@@ -1,9 +1,9 @@
-//! The learner's admission check of a transition batch (`wire::validate_batch`): every
+//! The learner's admission check of a transition batch (`uavnes_wire::validate_batch`): every
 //! malformed header is refused with its cause before a payload value is read, and nothing it
 //! accepts lets a reader go past the payload.
 
 use proptest::prelude::*;
-use uavnes_shared::wire::{
+use uavnes_wire::{
     BatchExpectation, EpisodeRecord, FORMAT_VERSION, HeaderError, MAX_ACTORS,
     MAX_EPISODES_PER_BATCH, RejectCause, TransitionHeader, validate_batch,
 };

@@ -11,7 +11,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const FORMAT_VERSION: u32 = 2;
 
 /// Most actors a run can have; the fixed size of the per-actor arrays in [`LearnerStats`].
-pub const MAX_ACTORS: usize = 16;
+pub const MAX_ACTORS: usize = uavnes_shared::config::MAX_ACTORS as usize;
 
 /// Episode records one transition batch carries at most. Episodes that finish faster than the
 /// batches leave wait in the actor and ride on the next batches (an actor finishes about
