@@ -2,10 +2,8 @@
 //! numbers, seeds disjoint from training): what `train` runs at its end and
 //! `eval --checkpoint` runs on a saved run.
 
-use crate::evaluation_report::{self, ReportError, ReportMeta};
 use crate::train::Learner;
 use crate::train::checkpoint::TrainedActors;
-use std::path::{Path, PathBuf};
 use uavnes_actor::{ActorNets, Decentralised};
 use uavnes_envsim::evaluation::{PolicyEvaluation, evaluate_traced};
 use uavnes_envsim::{Policy, baselines};
@@ -35,8 +33,6 @@ pub enum PolicyEvaluationError {
     UnknownPolicy(String),
     #[error("the checkpoint's actor parameters: {0}")]
     Params(#[from] NnError),
-    #[error(transparent)]
-    Report(#[from] ReportError),
 }
 
 /// The trained actors of a learner in memory (what `train` evaluates without re-reading).
@@ -117,33 +113,4 @@ pub fn all_policies() -> Vec<String> {
         .chain(baselines::BASELINES)
         .map(String::from)
         .collect()
-}
-
-/// The end of `train`: the trained policy and the baselines on `episodes` evaluation
-/// episodes; prints the table, writes the CSV/JSON and figures into `run_dir` and prints
-/// their paths.
-pub fn evaluate_run(
-    config: &Config,
-    actors: &TrainedActors,
-    episodes: u32,
-    seed: u64,
-    run_dir: &Path,
-) -> Result<Vec<PathBuf>, PolicyEvaluationError> {
-    let results = evaluate_policies(
-        config,
-        &all_policies(),
-        Some(actors),
-        episodes,
-        seed,
-        |_, _| {},
-    )?;
-    let meta = ReportMeta::of(config, seed);
-    evaluation_report::print_table(&results, &meta);
-    let figures = evaluation_report::write_outputs(run_dir, &results, &meta)?;
-    println!(
-        "wrote {dir}/eval.csv, {dir}/eval_summary.csv, {dir}/eval.json, {dir}/map.json",
-        dir = run_dir.display()
-    );
-    evaluation_report::print_figures(&figures);
-    Ok(figures)
 }

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod dims;
+pub mod durable;
 pub mod streams;
 pub mod transition;
 

@@ -10,13 +10,13 @@
 //! [`recover`] (run before every read and write) settles a swap a crash interrupted.
 
 use super::{Counters, Learner};
-use crate::evaluation_report::{sync_dir, write_synced};
 use crate::maddpg::TrainedNet;
 use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
 use uavnes_shared::config::ConfigBuilder;
+use uavnes_shared::durable::{sync_dir, write_synced};
 use uavnes_shared::nn::{Mlp, MlpShape};
 use uavnes_shared::{Config, Dims};
 

@@ -430,7 +430,6 @@ impl IpcTransport {
     }
 
     fn say(&self, msg: String) {
-        tracing::info!("{msg}");
         self.view.borrow_mut().transport.messages.push(msg);
     }
 

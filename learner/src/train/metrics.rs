@@ -74,7 +74,7 @@ pub fn truncate_to(path: &Path, episodes: u64) -> std::io::Result<usize> {
         }
     }
     if dropped > 0 {
-        crate::evaluation_report::write_atomic(path, kept.as_bytes())?;
+        uavnes_shared::durable::write_atomic(path, kept.as_bytes())?;
     }
     Ok(dropped)
 }

@@ -57,8 +57,6 @@ pub struct Learner {
     /// The episodes this run trains to (kept in its checkpoint, so a resume goes on to it).
     pub target_episodes: u64,
     pub run_dir: PathBuf,
-    /// The training-curve figures (PNG and SVG) drawn at the end of [`Learner::run`].
-    pub training_figures: Vec<PathBuf>,
     sample_rng: StreamRng,
     health: health::Health,
     batch: SampleBatch,
@@ -88,7 +86,6 @@ impl Learner {
             counters: Counters::default(),
             target_episodes,
             run_dir,
-            training_figures: Vec::new(),
             priorities: Vec::new(),
             params: Vec::new(),
         })
@@ -238,10 +235,6 @@ impl Learner {
         self.counters.wall_s = start.elapsed().as_secs_f64();
         metrics.flush()?;
         self.checkpoint()?;
-        let decay = Some(self.config.maddpg.lr_decay_episode);
-        self.training_figures =
-            crate::figures::training_curve(&self.run_dir.join("metrics.csv"), &self.run_dir, decay)
-                .context("training-curve figure")?;
         Ok(())
     }
 

@@ -3,12 +3,17 @@
 //! (everything the figures need), `map.json` (the recorded episodes), the PNG/SVG figures.
 //! [`regenerate`] redraws them all from those files without running anything (`uavnes report`).
 
-use crate::figures::{self, FigureError};
+pub mod figures;
+
+use figures::FigureError;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use uavnes_envsim::episode_trace::EpisodeTrace;
 use uavnes_envsim::evaluation::{MeanCi, PolicyEvaluation};
+use uavnes_learner::policy_evaluation::{all_policies, evaluate_policies};
+use uavnes_learner::train::checkpoint::TrainedActors;
 use uavnes_shared::Config;
+use uavnes_shared::durable::write_atomic;
 
 pub const EVAL_CSV: &str = "eval.csv";
 pub const SUMMARY_CSV: &str = "eval_summary.csv";
@@ -282,37 +287,31 @@ pub fn print_figures(paths: &[PathBuf]) {
     }
 }
 
-/// Write to a temporary file, fsync, rename, fsync the directory: a crash never leaves a
-/// half-written file, and a rename that returned survives a power loss. On failure the
-/// temporary file is removed, the old file is untouched, and the error names the file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    let r = write_synced(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .and_then(|()| sync_dir(path.parent().unwrap_or(Path::new("."))));
-    r.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        std::io::Error::new(e.kind(), format!("writing {}: {e}", path.display()))
-    })
-}
-
-/// Creates (truncates) `path`, writes `bytes` and fsyncs the file.
-pub fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let mut f = std::fs::File::create(path)?;
-    f.write_all(bytes)?;
-    f.sync_all()
-}
-
-/// fsyncs a directory, so the renames and creations in it are durable.
-pub fn sync_dir(dir: &Path) -> std::io::Result<()> {
-    let dir = if dir.as_os_str().is_empty() {
-        Path::new(".")
-    } else {
-        dir
-    };
-    std::fs::File::open(dir)?.sync_all()
+/// The end of `train`: the trained policy and the baselines on `episodes` evaluation
+/// episodes; prints the table, writes the CSV/JSON and figures into `run_dir` and prints
+/// their paths.
+pub fn evaluate_run(
+    config: &Config,
+    actors: &TrainedActors,
+    episodes: u32,
+    seed: u64,
+    run_dir: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let results = evaluate_policies(
+        config,
+        &all_policies(),
+        Some(actors),
+        episodes,
+        seed,
+        |_, _| {},
+    )?;
+    let meta = ReportMeta::of(config, seed);
+    print_table(&results, &meta);
+    let figures = write_outputs(run_dir, &results, &meta)?;
+    println!(
+        "wrote {dir}/eval.csv, {dir}/eval_summary.csv, {dir}/eval.json, {dir}/map.json",
+        dir = run_dir.display()
+    );
+    print_figures(&figures);
+    Ok(figures)
 }

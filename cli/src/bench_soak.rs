@@ -20,11 +20,13 @@ use uavnes_shared::Config;
 use uavnes_shared::config::OnFull;
 use uavnes_wire::{RunId, WireParams};
 
-use crate::evaluation_report::write_atomic;
-use crate::supervisor::Spawner;
-use crate::train::Learner;
-use crate::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView, Request, SharedView};
-use crate::train::transport::TransportError;
+use uavnes_learner::supervisor::Spawner;
+use uavnes_learner::train::Learner;
+use uavnes_learner::train::ipc::{
+    IpcOptions, IpcSummary, IpcTransport, LearnerView, Request, SharedView,
+};
+use uavnes_learner::train::transport::TransportError;
+use uavnes_shared::durable::write_atomic;
 use uavnes_wire::signals;
 
 /// What to run.

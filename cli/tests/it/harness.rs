@@ -10,9 +10,15 @@ use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-/// The `uavnes-e2e` binary of this package. Cargo passes `CARGO_BIN_EXE_*` to integration
-/// tests only, not to this library: the binary sits next to the test's `deps/` directory.
+/// The `uavnes` binary of this package.
 pub fn exe() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_uavnes"))
+}
+
+/// The rogue publisher (`examples/rogue_publisher.rs`, which `cargo test` builds): a peer that
+/// joins a training and sends it malformed batches. It sits in `examples/` next to the test's
+/// `deps/` directory.
+pub fn rogue_publisher() -> PathBuf {
     let me = std::env::current_exe().expect("the test's own path");
     let dir = me
         .parent()
@@ -24,7 +30,7 @@ pub fn exe() -> PathBuf {
             }
         })
         .expect("target directory");
-    let exe = dir.join("uavnes-e2e");
+    let exe = dir.join("examples").join("rogue_publisher");
     assert!(exe.exists(), "{} is not built", exe.display());
     exe
 }
@@ -96,7 +102,12 @@ impl Proc {
 
     /// Like [`Proc::spawn`], after `setup` adjusted the command (environment, `pre_exec`).
     pub fn spawn_with(args: &[&str], setup: impl FnOnce(&mut Command)) -> Proc {
-        let mut cmd = Command::new(exe());
+        Proc::spawn_exe(&exe(), args, setup)
+    }
+
+    /// Another executable than `uavnes` (the rogue publisher).
+    pub fn spawn_exe(exe: &Path, args: &[&str], setup: impl FnOnce(&mut Command)) -> Proc {
+        let mut cmd = Command::new(exe);
         cmd.args(args);
         setup(&mut cmd);
         let mut child = cmd
@@ -104,7 +115,7 @@ impl Proc {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("start uavnes-e2e");
+            .expect("start the process");
         let out = collect(child.stdout.take().unwrap());
         let err = collect(child.stderr.take().unwrap());
         Proc {

@@ -1,5 +1,5 @@
 //! End-to-end tests of multi-process training over iceoryx2 with real processes of the real
-//! binary (`uavnes-e2e`, the `uavnes` CLI built in this package): the learner spawns its actors
+//! binary (the `uavnes` CLI of this package): the learner spawns its actors
 //! as copies of itself, exactly as `uavnes train --actors N` does for a user.
 //!
 //! Every test uses its own run id and run directory, so tests run in parallel without seeing
@@ -10,7 +10,7 @@
 use std::thread;
 use std::time::{Duration, Instant};
 
-use uavnes_tests::harness::*;
+use crate::harness::*;
 
 // ---------------------------------------------------------------------------------------------
 

@@ -1,11 +1,11 @@
 use super::ConfigArgs;
-use crate::evaluation_report::{ReportMeta, print_figures, print_table, write_outputs};
-use crate::policy_evaluation::{self, TRAINED, check_dims, evaluate_policies};
-use crate::train::checkpoint;
+use crate::report::{ReportMeta, print_figures, print_table, write_outputs};
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
+use uavnes_learner::policy_evaluation::{self, TRAINED, check_dims, evaluate_policies};
+use uavnes_learner::train::checkpoint;
 use uavnes_shared::config::ConfigBuilder;
 
 #[derive(Debug, Args)]

@@ -2,8 +2,8 @@
 //! same inputs give the same SVG bytes, and a malformed metrics line names its line number.
 
 use std::path::{Path, PathBuf};
+use uavnes::report::figures::{self, FIGURE_SIZE, FigureError};
 use uavnes_envsim::evaluation::{EpisodeStats, PolicyEvaluation, QosContinuity};
-use uavnes_learner::figures::{self, FIGURE_SIZE, FigureError};
 
 /// A fresh directory under the system's temp dir, unique to this process and `name`.
 fn temp_dir(name: &str) -> PathBuf {

@@ -30,7 +30,7 @@ const Y_LABEL_AREA: u32 = 84;
 /// The legend's inner margin and the width of its swatch column, in pixels.
 const LEGEND_MARGIN: u32 = 12;
 const LEGEND_SWATCH: u32 = 32;
-static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+static FONT_BYTES: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
 
 /// Why a figure could not be made.
 #[derive(Debug, thiserror::Error)]

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use uavnes_tests::harness::*;
+use crate::harness::*;
 
 const EPISODES: &str = "120";
 

@@ -1,25 +1,20 @@
-//! The `uavnes` binary, built inside this package so the end-to-end tests get its path from
-//! `CARGO_BIN_EXE_uavnes-e2e` (cargo sets it only for a package's own binaries; the other name
-//! avoids an output-file collision with the learner's `uavnes`). Same entry point as
-//! `learner/src/main.rs`; actors the learner spawns via `current_exe` are this binary too.
-//!
-//! One extra, test-only subcommand: `rogue-publisher --run ID --config FILE --id I` joins a
-//! running training as actor I and sends it malformed transition batches (see [`rogue`]).
+//! A rogue peer for the end-to-end tests (`tests/it/bad_input.rs`): `rogue_publisher --run ID
+//! --config FILE --id I` joins a running training as actor I over iceoryx2 and sends it
+//! malformed transition batches, one per kind of damage, then a well-formed batch with
+//! non-finite rows, and prints what it sent as one JSON line. The learner must drop and count
+//! each of them and train on.
 
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("rogue-publisher") {
-        return match rogue(&args[2..]) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("rogue-publisher: error: {e}");
-                ExitCode::FAILURE
-            }
-        };
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match rogue(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rogue_publisher: error: {e}");
+            ExitCode::FAILURE
+        }
     }
-    uavnes_learner::cli::main_entry()
 }
 
 /// Joins as actor `--id`, sends one batch per kind of damage (and one valid batch with

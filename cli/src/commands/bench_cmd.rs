@@ -3,10 +3,10 @@
 
 use super::ConfigArgs;
 use crate::bench_ipc::{self, BenchResult, BenchSpec};
-use crate::maddpg::actor_shape;
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
+use uavnes_learner::maddpg::actor_shape;
 use uavnes_shared::RowLayout;
 use uavnes_wire::{MAX_ACTORS, WireParams};
 

@@ -1,18 +1,19 @@
 use super::ConfigArgs;
-use crate::evaluation_report::write_atomic;
-use crate::policy_evaluation::{actors_of, evaluate_run};
-use crate::supervisor::Spawner;
-use crate::train::checkpoint;
-use crate::train::in_process::InProcess;
-use crate::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView};
-use crate::train::transport::TransportError;
-use crate::train::{Learner, metrics::Totals};
+use crate::report::evaluate_run;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use uavnes_learner::policy_evaluation::actors_of;
+use uavnes_learner::supervisor::Spawner;
+use uavnes_learner::train::checkpoint;
+use uavnes_learner::train::in_process::InProcess;
+use uavnes_learner::train::ipc::{IpcOptions, IpcSummary, IpcTransport, LearnerView};
+use uavnes_learner::train::transport::TransportError;
+use uavnes_learner::train::{Learner, metrics::Totals};
 use uavnes_shared::Config;
+use uavnes_shared::durable::write_atomic;
 use uavnes_wire::signals;
 use uavnes_wire::{RunId, WireParams};
 
@@ -97,8 +98,9 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     write_atomic(&run_dir.join("config.toml"), config.to_toml().as_bytes())?;
     if resume {
         let metrics = run_dir.join("metrics.csv");
-        let dropped = crate::train::metrics::truncate_to(&metrics, learner.counters.episodes)
-            .with_context(|| format!("trimming {}", metrics.display()))?;
+        let dropped =
+            uavnes_learner::train::metrics::truncate_to(&metrics, learner.counters.episodes)
+                .with_context(|| format!("trimming {}", metrics.display()))?;
         println!(
             "resuming {} at episode {}, update {}{}",
             run_dir.display(),
@@ -143,7 +145,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         // Its report lists every figure, the training curves included.
         evaluate_run(&config, &actors_of(&learner), episodes, seed, &run_dir)?;
     } else {
-        crate::evaluation_report::print_figures(&learner.training_figures);
+        let figures = crate::report::figures::training_curve(
+            &run_dir.join("metrics.csv"),
+            &run_dir,
+            Some(config.maddpg.lr_decay_episode),
+        )
+        .context("training-curve figure")?;
+        crate::report::print_figures(&figures);
     }
     Ok(())
 }

@@ -1,4 +1,4 @@
-//! End-to-end tests of evaluation with the real binary (`uavnes-e2e`): `train` ends with the
+//! End-to-end tests of evaluation with the real binary: `train` ends with the
 //! full table and the figures, `eval --checkpoint` reproduces its numbers and refuses what it
 //! cannot evaluate, and `report` redraws everything from the files alone.
 //!
@@ -12,9 +12,9 @@ use std::sync::OnceLock;
 use std::thread;
 use std::time::{Duration, Instant};
 
-const EXE: &str = env!("CARGO_BIN_EXE_uavnes-e2e");
+const EXE: &str = env!("CARGO_BIN_EXE_uavnes");
 
-use uavnes_tests::harness::TINY;
+use crate::harness::TINY;
 
 /// The same scenario as a file, for --scenario.
 const TINY_TOML: &str = "[users]\ncount = 40\n[episode]\nsteps = 30\n";
@@ -25,7 +25,7 @@ const TIMEOUT: Duration = Duration::from_secs(60);
 
 /// A fresh directory under the temp dir, unique to this process, call and moment.
 fn unique_dir(tag: &str) -> PathBuf {
-    let dir = uavnes_tests::harness::unique_path(&format!("eval-{tag}"));
+    let dir = crate::harness::unique_path(&format!("eval-{tag}"));
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
@@ -50,7 +50,7 @@ fn uavnes(args: &[&str]) -> Output {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("start uavnes-e2e");
+        .expect("start uavnes");
     let read = |mut r: Box<dyn Read + Send>| {
         thread::spawn(move || {
             let mut s = String::new();

@@ -1,4 +1,4 @@
-//! Bad input to the real binary (`uavnes-e2e`, the `uavnes` CLI): a malformed, truncated or
+//! Bad input to the real binary (the `uavnes` CLI): a malformed, truncated or
 //! inconsistent config, a bad `--set` or flag, a damaged checkpoint or a directory that is not a
 //! run, each give a non-zero exit and exactly one stderr line that names the problem, never a
 //! panic, and leave the run directory as it was (not created, or byte-identical). A rogue
@@ -12,13 +12,13 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use uavnes_shared::config::{ConfigBuilder, DEFAULT_TOML};
 
-const EXE: &str = env!("CARGO_BIN_EXE_uavnes-e2e");
+const EXE: &str = env!("CARGO_BIN_EXE_uavnes");
 
-use uavnes_tests::harness::{Proc, TINY};
+use crate::harness::{Proc, TINY};
 
 /// A fresh, unique path under the temp dir (not created).
 fn unique(tag: &str) -> PathBuf {
-    uavnes_tests::harness::unique_path(&format!("bad-{tag}"))
+    crate::harness::unique_path(&format!("bad-{tag}"))
 }
 
 fn run(args: &[&str]) -> Output {
@@ -26,7 +26,7 @@ fn run(args: &[&str]) -> Output {
         .args(args)
         .stdin(Stdio::null())
         .output()
-        .expect("start uavnes-e2e")
+        .expect("start uavnes")
 }
 
 /// Asserts the refusal contract and returns the one stderr line.
@@ -612,15 +612,11 @@ fn malformed_batches_from_a_rogue_process_are_dropped_and_counted_by_cause() {
         learner.transcript()
     );
     let config = dir.join("config.toml").display().to_string();
-    let mut rogue = Proc::spawn(&[
-        "rogue-publisher",
-        "--run",
-        &id,
-        "--config",
-        &config,
-        "--id",
-        "1",
-    ]);
+    let mut rogue = Proc::spawn_exe(
+        &crate::harness::rogue_publisher(),
+        &["--run", &id, "--config", &config, "--id", "1"],
+        |_| {},
+    );
     let st = rogue
         .wait_exit(Duration::from_secs(60))
         .expect("the rogue exits");

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::thread;
 use std::time::{Duration, Instant};
 
-use uavnes_tests::harness::*;
+use crate::harness::*;
 
 /// Polls `f` every 20 ms until it gives a value, for at most `timeout`.
 fn wait_for<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {

@@ -1,4 +1,4 @@
-use crate::evaluation_report::{ReportMeta, print_figures, print_table, regenerate};
+use crate::report::{ReportMeta, print_figures, print_table, regenerate};
 use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;

@@ -1,8 +1,8 @@
 //! `uavnes actor --run RUN [--id I]`: one actor process (hidden; the learner spawns these).
 
 use super::ConfigArgs;
-use crate::actor_process::{ActorExit, ActorOptions, run_actor};
 use clap::Args;
+use uavnes_learner::actor_process::{ActorExit, ActorOptions, run_actor};
 use uavnes_wire::RunId;
 use uavnes_wire::signals;
 

@@ -2,5 +2,5 @@
 //! Errors reach the user as one line and a non-zero exit.
 
 fn main() -> std::process::ExitCode {
-    uavnes_learner::cli::main_entry()
+    uavnes::commands::main_entry()
 }

@@ -1,0 +1,10 @@
+//! The end-to-end tests of the `uavnes` binary and its report, one test binary: every module is
+//! a file of this directory, and [`harness`] is what they share.
+
+mod bad_input;
+mod evaluation;
+mod faults;
+mod figures;
+mod harness;
+mod multiprocess;
+mod reproducible;
