@@ -40,7 +40,8 @@ fn benches(c: &mut Criterion) {
             .unwrap();
         let layout = RowLayout::from_config(&cfg);
         let mut nets = nets(&cfg);
-        let mut rollout = Rollout::new(&cfg, layout.clone(), 0, 1, ENVS);
+        let spec = uavnes_envsim::EnvSpec::paper(&cfg);
+        let mut rollout = Rollout::new(&cfg, &spec, layout.clone(), 0, 1, ENVS);
         let mut rows = vec![0f32; ENVS * layout.len];
         let mut finished = Vec::new();
         g.bench_function(format!("step, n_step {n}"), |b| {

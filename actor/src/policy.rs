@@ -1,7 +1,21 @@
 //! The decentralised policies of one actor process: the actor networks μ_1..μ_N, forward only,
 //! loaded from the flat parameters the learner publishes (network after network).
 
-use uavnes_shared::nn::{Mlp, MlpShape, NnError, Scratch};
+use uavnes_shared::Config;
+use uavnes_shared::dims::ACTION_DIM;
+use uavnes_shared::nn::{Head, Mlp, MlpShape, NnError, Scratch};
+
+/// μ_i: o_i → a_i ∈ [−1, 1]³ (`maddpg.actor_hidden` ReLU layers, tanh head: the paper's "tanh
+/// activation" onto the action ranges), the one shape the learner trains and the actors run.
+pub fn actor_shape(c: &Config, obs_dim: usize) -> MlpShape {
+    let mut sizes = vec![obs_dim];
+    sizes.extend(c.maddpg.actor_hidden.iter().map(|&h| h as usize));
+    sizes.push(ACTION_DIM);
+    MlpShape {
+        sizes,
+        head: Head::Tanh,
+    }
+}
 
 pub struct ActorNets {
     nets: Vec<Mlp>,

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use crate::noise::OuNoise;
 use crate::policy::ActorNets;
 use uavnes_envsim::evaluation::{EpisodeAccumulator, EpisodeStats};
-use uavnes_envsim::{Action, StepInfo, VecEnv};
+use uavnes_envsim::{Action, EnvSpec, StepInfo, VecEnv};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::streams::{Stream, StreamRng, rng, seed_of};
 use uavnes_shared::{Config, RowLayout};
@@ -53,8 +53,10 @@ pub struct Rollout {
 }
 
 impl Rollout {
+    /// `n_envs` environments of `spec`, writing rows of `layout`.
     pub fn new(
         c: &Config,
+        spec: &EnvSpec,
         layout: RowLayout,
         actor_id: u32,
         run_seed: u64,
@@ -62,7 +64,7 @@ impl Rollout {
     ) -> Rollout {
         let d = layout.dims;
         let mut r = Rollout {
-            venv: VecEnv::new(c, n_envs),
+            venv: VecEnv::new(c, spec, n_envs),
             noise: (0..n_envs)
                 .map(|_| OuNoise::new(&c.noise, d.n_uavs * ACTION_DIM, c.episode.dt_s))
                 .collect(),
@@ -111,6 +113,11 @@ impl Rollout {
 
     pub fn n_envs(&self) -> usize {
         self.venv.len()
+    }
+
+    /// Values per row.
+    pub fn row_len(&self) -> usize {
+        self.layout.len
     }
 
     /// Exploration noise on or off (the learner turns it off after a configured episode).

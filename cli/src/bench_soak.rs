@@ -163,8 +163,13 @@ pub fn run(
     std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let config_path = std::path::absolute(run_dir.join("config.toml"))?;
     write_atomic(&config_path, config.to_toml().as_bytes())?;
-    let mut learner = Learner::new(config.clone(), spec.seed, run_dir.to_path_buf())?;
-    let params = WireParams::from_config(config, uavnes_shared::RowLayout::from_config(config).len);
+    let mut learner = Learner::with_extensions(
+        config.clone(),
+        &crate::commands::extensions(),
+        spec.seed,
+        run_dir.to_path_buf(),
+    )?;
+    let params = WireParams::from_config(config, learner.layout.len);
     let n_params = learner.maddpg.actor_params_len();
     let most = spec.actors + spec.extra;
     anyhow::ensure!(
@@ -178,6 +183,7 @@ pub fn run(
         run: run.clone(),
         config: config.clone(),
         run_seed: spec.seed,
+        row_len: learner.layout.len,
         n_params,
         spawner: Some(Spawner {
             exe: std::env::current_exe().context("locating this executable")?,

@@ -1,13 +1,11 @@
-//! Hot paths of the environment: one step, a VecEnv of 16, observation building (also with the
-//! expected-coverage climb), one Greedy decision. Throughput is reported as steps/s (criterion's elements/s).
+//! Hot paths of the environment: one step, a VecEnv of 16, observation building, one Greedy
+//! decision. Throughput is reported as steps/s (criterion's elements/s).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::hint::black_box;
 use uavnes_envsim::baselines::{Greedy, Policy};
-use uavnes_envsim::claim::TeacherPolicy;
-use uavnes_envsim::{Action, Env, StepInfo, VecEnv};
+use uavnes_envsim::{Action, Env, EnvSpec, StepInfo, VecEnv};
 use uavnes_shared::Config;
-use uavnes_shared::config::ConfigBuilder;
 
 fn actions() -> [Action; 3] {
     [
@@ -53,24 +51,6 @@ fn benches(c: &mut Criterion) {
             env.global_state(black_box(&mut state));
         })
     });
-    // o_i with the claim and the expected-coverage climb (`--preset climb`), after 40 steps of
-    // the climb teacher, so that the UAVs are near their claims and the climb searches.
-    let climb_cfg = ConfigBuilder::new()
-        .preset("climb")
-        .and_then(|b| b.build())
-        .expect("the climb preset");
-    let mut climb_env = Env::new(&climb_cfg);
-    climb_env.reset(1);
-    let mut teacher = TeacherPolicy::from_config(&climb_cfg).expect("o_i carries the claim");
-    let mut acts = [Action::default(); 3];
-    for _ in 0..40 {
-        teacher.act(&climb_env, &mut acts);
-        climb_env.step(&acts);
-    }
-    let mut climb_obs = vec![0f32; climb_env.dims.obs * climb_env.dims.n_uavs];
-    g.bench_function("observations_climb", |b| {
-        b.iter(|| climb_env.observations(black_box(&mut climb_obs)))
-    });
     let mut greedy = Greedy::new(&cfg);
     greedy.reset(&env, 0);
     let mut out = [Action::default(); 3];
@@ -81,7 +61,7 @@ fn benches(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("vec_env");
     g.throughput(Throughput::Elements(16));
-    let mut venv = VecEnv::new(&cfg, 16);
+    let mut venv = VecEnv::new(&cfg, &EnvSpec::paper(&cfg), 16);
     for e in 0..16 {
         venv.reset(e, e as u64);
     }

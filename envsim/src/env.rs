@@ -10,12 +10,11 @@
 use crate::action::{Action, Limits, move_uav};
 use crate::cells::{CellProcess, CellState};
 use crate::channel::ChannelModel;
-use crate::climb::Climb;
 use crate::energy::{GbsPowerModel, UavEnergyModel};
 use crate::layout::{Layout, Xy};
-use crate::observation::View;
+use crate::observation::{ObsScales, View};
 use crate::radio::{Coverage, Links, coverage_fraction};
-use crate::shaping::{self, Shaping};
+use crate::spec::{EnvSpec, RewardTerm};
 use crate::traffic::Traffic;
 use crate::users::{place_users, uniform_in};
 use rand::SeedableRng;
@@ -86,14 +85,10 @@ pub struct Env {
     start_power_w: f64,
     w_coverage: f64,
     w_energy: f64,
-    /// `reward.shaping` > 0: the potential-based term added to the trained rewards.
-    shaping: Option<Shaping>,
-    half_width_m: f64,
-    demand_scale_mbps: f64,
-    radius_m: f64,
-    offset_scale_m: f64,
-    claim: bool,
-    climb: Option<Climb>,
+    /// o_i's parts and the terms added to the trained rewards (the lab's): [`EnvSpec`].
+    spec: EnvSpec,
+    reward_term: Option<Box<dyn RewardTerm>>,
+    scales: ObsScales,
     users_cfg: uavnes_shared::config::Users,
     mean_channel: bool,
 
@@ -120,10 +115,6 @@ pub struct Env {
     cell_centroid_xy_m: Vec<Xy>,
     cell_unserved: Vec<u32>,
     links: Links,
-    /// Per link user: the GBS interference at its mean (no Rayleigh draw), W, and the mean
-    /// demand of its traffic class, bit/s: what the shaping potential sees (empty without it).
-    mean_gbs_interference_w: Vec<f64>,
-    forecast_demand_bps: Vec<f64>,
     coverage: Coverage,
     rewards: Vec<f64>,
     c_per_uav: Vec<f64>,
@@ -131,9 +122,15 @@ pub struct Env {
 }
 
 impl Env {
+    /// The environment of the paper: its o_i, its reward (eq. 27).
     pub fn new(c: &Config) -> Env {
+        Env::with_spec(c, &EnvSpec::paper(c))
+    }
+
+    /// With another observation layout or extra reward terms (the lab's).
+    pub fn with_spec(c: &Config, spec: &EnvSpec) -> Env {
         let layout = Layout::new(&c.layout);
-        let dims = Dims::from_config(c);
+        let dims = Dims::from_config(c).with_obs(spec.obs.len());
         let uav_energy = UavEnergyModel::new(c);
         let n = c.uav.count as usize;
         let m = c.users.count as usize;
@@ -152,13 +149,9 @@ impl Env {
             start_power_w: c.uav.start_power_fraction * c.uav.p_max_w,
             w_coverage: c.reward.w_coverage,
             w_energy: c.reward.w_energy,
-            shaping: (c.reward.shaping > 0.0).then(|| Shaping::new(c)),
-            half_width_m: layout.half_width_m,
-            demand_scale_mbps: c.observation.demand_scale_mbps,
-            radius_m: c.observation.radius_m,
-            offset_scale_m: c.observation.offset_scale_m,
-            claim: c.observation.claim,
-            climb: c.observation.climb.then(|| Climb::new(c)),
+            spec: spec.clone(),
+            reward_term: spec.reward_term.clone(),
+            scales: ObsScales::from_config(c),
             users_cfg: c.users.clone(),
             mean_channel: false,
             seed: 0,
@@ -179,8 +172,6 @@ impl Env {
             cell_centroid_xy_m: vec![[0.0; 2]; k],
             cell_unserved: vec![0; k],
             links: Links::default(),
-            mean_gbs_interference_w: Vec::with_capacity(m),
-            forecast_demand_bps: Vec::with_capacity(m),
             coverage: Coverage::default(),
             rewards: vec![0.0; n],
             c_per_uav: vec![0.0; n],
@@ -259,7 +250,7 @@ impl Env {
         }
         self.rng_fading = sub_rng(seed, EpisodeStream::Fading);
         self.refresh();
-        self.shape(true);
+        self.start_reward_term();
     }
 
     /// Sets an explicit state with the mean channel (|h̃|² = 1, no shadowing). For the
@@ -293,7 +284,7 @@ impl Env {
         self.uav_xy_m.clone_from(&s.uav_xy_m);
         self.uav_power_w.clone_from(&s.uav_power_w);
         self.refresh();
-        self.shape(true);
+        self.start_reward_term();
     }
 
     /// Derives what the current demands and cell states imply: cell loads, who needs service,
@@ -313,10 +304,6 @@ impl Env {
         let k = self.layout.n_cells();
         self.needs_service.clear();
         self.links.clear(n);
-        self.mean_gbs_interference_w.clear();
-        self.forecast_demand_bps.clear();
-        // Only the shaping potential reads these.
-        let shaped = self.shaping.is_some();
         self.cell_centroid_xy_m
             .iter_mut()
             .for_each(|c| *c = [0.0; 2]);
@@ -343,7 +330,6 @@ impl Env {
             }
             let rx = &self.gbs_rx_w[j * k..(j + 1) * k];
             let mut interference = 0.0;
-            let mut mean_interference = 0.0;
             for l in 0..k {
                 if states[l].is_active() {
                     let h2 = if self.mean_channel {
@@ -352,15 +338,7 @@ impl Env {
                         ChannelModel::rayleigh_power(&mut self.rng_fading)
                     };
                     interference += self.cell_load[l] * rx[l] * h2;
-                    if shaped {
-                        mean_interference += self.cell_load[l] * rx[l];
-                    }
                 }
-            }
-            if shaped {
-                self.mean_gbs_interference_w.push(mean_interference);
-                self.forecast_demand_bps
-                    .push(self.traffic.forecast_mbps(j) * 1e6);
             }
             self.links
                 .push_user(j as u32, self.users_xy_m[j], demand[j], interference);
@@ -425,34 +403,26 @@ impl Env {
         }
         self.cells.step(self.t, &self.cell_demand_mbps);
         self.refresh();
-        self.shape(false);
+        if let Some(mut term) = self.reward_term.take() {
+            let mut rewards = std::mem::take(&mut self.rewards);
+            term.step(self, &mut rewards);
+            self.rewards = rewards;
+            self.reward_term = Some(term);
+        }
         info
     }
 
-    /// With `reward.shaping`, the potentials of the state just reached: those of an episode's
-    /// first state (`first`), or else the step's γΦ_i(s') − Φ_i(s) added to the rewards.
-    fn shape(&mut self, first: bool) {
-        if let Some(sh) = &mut self.shaping {
-            let users = shaping::Users {
-                xy_m: &self.links.xy_m,
-                demand_bps: &self.forecast_demand_bps,
-                gbs_interference_w: &self.mean_gbs_interference_w,
-            };
-            let fleet = shaping::Fleet {
-                xy_m: &self.uav_xy_m,
-                powers_w: &self.uav_power_w,
-            };
-            if first {
-                sh.start(&self.channel, &users, &fleet);
-            } else {
-                sh.step(&self.channel, &users, &fleet, &mut self.rewards);
-            }
+    /// The reward term's potentials of an episode's first state.
+    fn start_reward_term(&mut self) {
+        if let Some(mut term) = self.reward_term.take() {
+            term.start(self);
+            self.reward_term = Some(term);
         }
     }
 
-    /// Φ_i of the current state (`reward.shaping`; 0 without it).
-    pub fn potential(&self, i: usize) -> f64 {
-        self.shaping.as_ref().map_or(0.0, |sh| sh.potential(i))
+    /// The extra reward term (the lab's), if the spec has one.
+    pub fn reward_term(&self) -> Option<&dyn RewardTerm> {
+        self.reward_term.as_deref()
     }
 
     /// (Σ GBS energy, Σ All-Cell-ON energy) of the current step, J.
@@ -473,14 +443,7 @@ impl Env {
 
     pub fn view(&self) -> View<'_> {
         View {
-            half_width_m: self.half_width_m,
-            p_max_w: self.limits.p_max_w,
-            demand_scale_mbps: self.demand_scale_mbps,
-            radius_m: self.radius_m,
-            offset_scale_m: self.offset_scale_m,
-            n_slots: self.dims.n_slots,
-            claim: self.claim,
-            climb: self.climb.as_ref(),
+            layout: &self.layout,
             uav_xy_m: &self.uav_xy_m,
             uav_power_w: &self.uav_power_w,
             users_xy_m: &self.users_xy_m,
@@ -494,7 +457,7 @@ impl Env {
 
     /// o_i into `out` (len `dims.obs`).
     pub fn observation(&self, i: usize, out: &mut [f32]) {
-        self.view().observation(i, out);
+        self.spec.obs.write(&self.view(), i, out);
     }
 
     /// All N observations, agent-major, into `out` (len N·`dims.obs`).
@@ -502,13 +465,18 @@ impl Env {
         let o = self.dims.obs;
         let view = self.view();
         for i in 0..self.dims.n_uavs {
-            view.observation(i, &mut out[i * o..(i + 1) * o]);
+            self.spec.obs.write(&view, i, &mut out[i * o..(i + 1) * o]);
         }
     }
 
     /// The global state s into `out` (len `dims.state`).
     pub fn global_state(&self, out: &mut [f32]) {
-        self.view().global_state(out);
+        self.view().global_state(&self.scales, out);
+    }
+
+    /// What this environment is built from: o_i's layout and the reward terms.
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
     }
 
     pub fn t(&self) -> u32 {
@@ -579,8 +547,8 @@ impl Env {
     pub fn coverage(&self) -> &Coverage {
         &self.coverage
     }
-    /// The reward each agent is trained on at the last step: eq. 19's r_i; with
-    /// `reward.shaping`, plus γΦ_i(s') − Φ_i(s) (`shaping`).
+    /// The reward each agent is trained on at the last step: eq. 27's r_i, plus the spec's
+    /// reward term (the lab's shaping) when it has one.
     pub fn rewards(&self) -> &[f64] {
         &self.rewards
     }

@@ -7,8 +7,10 @@ use crate::action::Action;
 use crate::baselines::Policy;
 use crate::env::{Env, StepInfo};
 use crate::episode_trace::{EpisodeTrace, TraceRecorder};
+use crate::spec::EnvSpec;
 use uavnes_shared::Config;
 use uavnes_shared::config::CellMode;
+pub use uavnes_shared::episode::EpisodeStats;
 use uavnes_shared::streams::{Stream, seed_of};
 
 /// Evaluation episodes use indices from here on, training episodes below: disjoint seeds.
@@ -22,22 +24,6 @@ pub fn eval_episode_seed(run_seed: u64, e: u64) -> u64 {
 /// The seed of a policy's own randomness in evaluation episode `e`.
 pub fn eval_policy_seed(run_seed: u64, e: u64) -> u64 {
     seed_of(run_seed, Stream::Policy, EVAL_EPISODE_BASE + e)
-}
-
-/// One episode's figures.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
-pub struct EpisodeStats {
-    /// Mean of C(t) over the steps that had sleeping-cell users; NaN when none had.
-    pub coverage: f64,
-    /// Mean over steps of Σ_i r_i / N.
-    pub reward_per_step: f64,
-    /// Σ_t Σ_i E_i, J.
-    pub uav_energy_j: f64,
-    /// Σ_t (Σ GBS + Σ UAV), J.
-    pub system_energy_j: f64,
-    /// Σ_t of the All-Cell-ON reference at the same loads, J.
-    pub all_on_energy_j: f64,
-    pub steps_with_sleeping_users: u32,
 }
 
 /// Folds step infos into an episode's figures.
@@ -320,7 +306,8 @@ pub fn evaluate(
     run_seed: u64,
     on_episode: impl FnMut(u32),
 ) -> PolicyEvaluation {
-    evaluate_traced(config, policy, episodes, run_seed, None, on_episode)
+    let spec = EnvSpec::paper(config);
+    evaluate_traced(config, &spec, policy, episodes, run_seed, None, on_episode)
 }
 
 /// The evaluation's hooks: per-step sums, QoS continuity, and the trace of one episode.
@@ -354,10 +341,12 @@ impl StepHooks for EvalHooks {
     }
 }
 
-/// [`evaluate`], also recording evaluation episode `trace_episode` step by step for the map
-/// (only that one: the others run without the copies).
+/// [`evaluate`] in the environment of `spec` (the one a trained policy observes), also
+/// recording evaluation episode `trace_episode` step by step for the map (only that one: the
+/// others run without the copies).
 pub fn evaluate_traced(
     config: &Config,
+    spec: &EnvSpec,
     policy: &mut dyn Policy,
     episodes: u32,
     run_seed: u64,
@@ -368,7 +357,7 @@ pub fn evaluate_traced(
     if policy.all_cells_on() {
         c.cells.mode = CellMode::AllOn;
     }
-    let mut env = Env::new(&c);
+    let mut env = Env::with_spec(&c, spec);
     let steps = env.steps() as usize;
     let mut hooks = EvalHooks {
         t: 0,

@@ -6,13 +6,10 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod action;
-pub mod afterstate;
 pub mod antenna;
 pub mod baselines;
 pub mod cells;
 pub mod channel;
-pub mod claim;
-pub mod climb;
 pub mod energy;
 pub mod env;
 pub mod episode_trace;
@@ -20,7 +17,7 @@ pub mod evaluation;
 pub mod layout;
 pub mod observation;
 pub mod radio;
-pub mod shaping;
+pub mod spec;
 pub mod traffic;
 pub mod users;
 pub mod vec_env;
@@ -29,4 +26,5 @@ pub use action::{Action, Limits};
 
 pub use baselines::Policy;
 pub use env::{Env, StepInfo};
+pub use spec::{EnvSpec, RewardTerm};
 pub use vec_env::VecEnv;

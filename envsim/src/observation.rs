@@ -1,24 +1,21 @@
-//! Local observations o_i (paper sec. III-A.1) and the critics' global state (sec. III-A.2),
+//! Local observations o_i (paper sec. III-A.1, eq. 24) and the critics' global state (eq. 25),
 //! laid out as `vectors/README.md` ("Observation and global state") fixes.
+//!
+//! o_i is a table of parts ([`ObsLayout`]): each part ([`ObsPart`]) writes its values and is the
+//! only code that knows how to read them back (its decoders, e.g. [`UserSlots::slot`]). The
+//! paper's o_i is [`OwnState`], [`Partners`], [`UserSlots`] and [`CellStates`]; the lab appends
+//! parts of its own through [`ObsLayout::push`].
 
 use crate::cells::CellState;
-use crate::claim::ClaimRule;
-use crate::climb::Climb;
-use crate::layout::Xy;
+use crate::layout::{Layout, Xy};
+use std::fmt;
+use std::ops::Range;
+use std::sync::Arc;
+use uavnes_shared::Config;
 
 /// What observing needs, borrowed from the environment.
 pub struct View<'a> {
-    pub half_width_m: f64,
-    pub p_max_w: f64,
-    pub demand_scale_mbps: f64,
-    pub radius_m: f64,
-    /// d₀ of [`View::offset`]; 0: Δ / half-width.
-    pub offset_scale_m: f64,
-    pub n_slots: usize,
-    /// Append the claimed target ([`ClaimRule::OBSERVED`]) to o_i.
-    pub claim: bool,
-    /// Append the climb's velocity, computed from the o_i before it.
-    pub climb: Option<&'a Climb>,
+    pub layout: &'a Layout,
     pub uav_xy_m: &'a [Xy],
     pub uav_power_w: &'a [f64],
     pub users_xy_m: &'a [Xy],
@@ -30,89 +27,306 @@ pub struct View<'a> {
     pub cell_unserved: &'a [u32],
 }
 
-/// Users per unit of an observed cell's count of users (the count is divided by this).
-pub const CLUSTER_USERS_SCALE: f64 = 10.0;
-
 /// Most observed user slots (and nearest cells) supported without allocation.
 pub const MAX_SLOTS: usize = uavnes_shared::dims::MAX_SLOTS;
 
-impl View<'_> {
-    /// o_i = [own (x, y, P) | partners (x, y, P) in index order | nearest sleeping-cell users
-    /// (Δx, Δy, R_req) | cell states | claimed target (Δx, Δy, users / 10) | the climb's
-    /// velocity / v_max];
-    /// positions / half-width, power / P_max, demand / 10 Mbit/s. The last two parts (our
-    /// extensions `observation.claim` and `observation.climb`, docs/scenario.md) are absent
-    /// from the paper's o_i.
-    pub fn observation(&self, i: usize, out: &mut [f32]) {
-        let w = self.half_width_m;
-        let mut at = 0;
-        let mut put = |v: f64| {
-            out[at] = v as f32;
-            at += 1;
-        };
-        let q = self.uav_xy_m[i];
-        put(q[0] / w);
-        put(q[1] / w);
-        put(self.uav_power_w[i] / self.p_max_w);
-        for k in (0..self.uav_xy_m.len()).filter(|&k| k != i) {
-            put(self.uav_xy_m[k][0] / w);
-            put(self.uav_xy_m[k][1] / w);
-            put(self.uav_power_w[k] / self.p_max_w);
-        }
-        let (nearest, n) = self.nearest_users(q);
-        for &(_, j) in &nearest[..n] {
-            let (dx, dy) = self.offset(q, self.users_xy_m[j]);
-            put(dx);
-            put(dy);
-            put(self.demand_mbps[j] / self.demand_scale_mbps);
-        }
-        for _ in n..self.n_slots {
-            put(0.0);
-            put(0.0);
-            put(0.0);
-        }
-        for s in self.cell_states {
-            put(f64::from(s.code()));
-        }
-        if self.claim {
-            match ClaimRule::OBSERVED.claim(self, i) {
-                Some(c) => {
-                    let (dx, dy) = self.offset(q, c.target_xy_m);
-                    put(dx);
-                    put(dy);
-                    put(f64::from(c.users) / CLUSTER_USERS_SCALE);
-                }
-                None => {
-                    put(0.0);
-                    put(0.0);
-                    put(0.0);
-                }
-            }
-        }
-        if let Some(climb) = self.climb {
-            let v = climb.velocity(&out[..at]);
-            let v_max = climb.v_max_mps();
-            out[at] = (v[0] / v_max) as f32;
-            out[at + 1] = (v[1] / v_max) as f32;
+/// How o_i scales what it shows: positions / half-width, power / P_max, demand / 10 Mbit/s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObsScales {
+    pub half_width_m: f64,
+    pub p_max_w: f64,
+    pub demand_scale_mbps: f64,
+}
+
+impl ObsScales {
+    pub fn from_config(c: &Config) -> ObsScales {
+        ObsScales {
+            half_width_m: Layout::new(&c.layout).half_width_m,
+            p_max_w: c.uav.p_max_w,
+            demand_scale_mbps: c.observation.demand_scale_mbps,
         }
     }
 
-    /// The offset from `q` to `p` as observed: Δ / half-width (the paper's scaling), or, with
-    /// `observation.offset_scale_m` = d₀ > 0, Δ / (‖Δ‖ + d₀). The second keeps the direction,
-    /// stays below 1 in norm, and is steep near 0 (slope 1/d₀ instead of 1/half-width), so a
-    /// small network can tell 10 m from 30 m when it should hover over its users.
-    #[inline]
-    pub fn offset(&self, q: Xy, p: Xy) -> (f64, f64) {
-        OffsetCode {
-            half_width_m: self.half_width_m,
-            offset_scale_m: self.offset_scale_m,
+    pub fn position(&self, q: Xy) -> [f32; 2] {
+        [
+            (q[0] / self.half_width_m) as f32,
+            (q[1] / self.half_width_m) as f32,
+        ]
+    }
+
+    /// A position back from its code (m).
+    pub fn position_m(&self, code: &[f32]) -> Xy {
+        [
+            f64::from(code[0]) * self.half_width_m,
+            f64::from(code[1]) * self.half_width_m,
+        ]
+    }
+}
+
+/// One part of o_i.
+#[allow(clippy::len_without_is_empty)] // a part always writes values
+pub trait ObsPart: Send + Sync + fmt::Debug {
+    /// What the part is, for the layout's lookup (`"user_slots"`).
+    fn name(&self) -> &'static str;
+    /// How many values it writes.
+    fn len(&self) -> usize;
+    /// Writes UAV `i`'s values into `out` (len [`ObsPart::len`]). `before` is o_i up to this
+    /// part, as the parts before it wrote it: a part may be a function of it.
+    fn write(&self, v: &View, i: usize, before: &[f32], out: &mut [f32]);
+}
+
+/// The parts of o_i, in order, and where each starts: the one definition of o_i's layout.
+#[derive(Debug, Clone)]
+pub struct ObsLayout {
+    parts: Vec<(Arc<dyn ObsPart>, usize)>,
+    len: usize,
+}
+
+impl ObsLayout {
+    /// The paper's o_i: own state, partners, the nearest sleeping-cell users, the cell states.
+    pub fn paper(c: &Config) -> ObsLayout {
+        let scales = ObsScales::from_config(c);
+        let n = c.uav.count as usize;
+        let mut l = ObsLayout {
+            parts: Vec::new(),
+            len: 0,
+        };
+        l.push(Arc::new(OwnState { scales }));
+        l.push(Arc::new(Partners { scales, n: n - 1 }));
+        l.push(Arc::new(UserSlots {
+            n: c.observation.nearest_users as usize,
+            radius_m: c.observation.radius_m,
+            code: OffsetCode::linear(scales.half_width_m),
+            demand_scale_mbps: scales.demand_scale_mbps,
+        }));
+        l.push(Arc::new(CellStates {
+            n: Layout::new(&c.layout).n_cells(),
+        }));
+        l
+    }
+
+    /// Appends a part; returns where it sits.
+    pub fn push(&mut self, part: Arc<dyn ObsPart>) -> Range<usize> {
+        let at = self.len..self.len + part.len();
+        self.len = at.end;
+        self.parts.push((part, at.start));
+        at
+    }
+
+    /// Replaces the part of `name` by `part` of the same length (the lab's offset code for the
+    /// user slots); false when there is none of that name and length.
+    pub fn replace(&mut self, name: &str, part: Arc<dyn ObsPart>) -> bool {
+        match self.parts.iter_mut().find(|(p, _)| p.name() == name) {
+            Some((p, _)) if p.len() == part.len() => {
+                *p = part;
+                true
+            }
+            _ => false,
         }
-        .encode([p[0] - q[0], p[1] - q[1]])
+    }
+
+    /// |o_i|.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Where the part `name` sits in o_i.
+    pub fn range(&self, name: &str) -> Option<Range<usize>> {
+        self.parts
+            .iter()
+            .find(|(p, _)| p.name() == name)
+            .map(|(p, at)| *at..*at + p.len())
+    }
+
+    /// The part `name` and its values in `o_i`.
+    pub fn field<'o>(&self, name: &str, o_i: &'o [f32]) -> Option<&'o [f32]> {
+        self.range(name).map(|r| &o_i[r])
+    }
+
+    /// Every part's name and place, in order.
+    pub fn parts(&self) -> impl Iterator<Item = (&'static str, Range<usize>)> + '_ {
+        self.parts
+            .iter()
+            .map(|(p, at)| (p.name(), *at..*at + p.len()))
+    }
+
+    /// o_i of UAV `i` into `out` (len [`ObsLayout::len`]), part after part.
+    pub fn write(&self, v: &View, i: usize, out: &mut [f32]) {
+        debug_assert_eq!(out.len(), self.len);
+        for (p, at) in &self.parts {
+            let (before, rest) = out.split_at_mut(*at);
+            p.write(v, i, before, &mut rest[..p.len()]);
+        }
+    }
+}
+
+/// UAV i's own (x, y, P).
+#[derive(Debug, Clone, Copy)]
+pub struct OwnState {
+    pub scales: ObsScales,
+}
+
+impl OwnState {
+    pub const NAME: &'static str = "own";
+}
+
+impl ObsPart for OwnState {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+    fn len(&self) -> usize {
+        3
+    }
+    fn write(&self, v: &View, i: usize, _: &[f32], out: &mut [f32]) {
+        put_uav(&self.scales, v, i, out);
+    }
+}
+
+/// The partners' (x, y, P) in index order.
+#[derive(Debug, Clone, Copy)]
+pub struct Partners {
+    pub scales: ObsScales,
+    /// N − 1.
+    pub n: usize,
+}
+
+impl Partners {
+    pub const NAME: &'static str = "partners";
+
+    /// The partner in `slot` (0-based among the partners): position (m) and power (W).
+    pub fn uav(&self, part: &[f32], slot: usize) -> (Xy, f64) {
+        let p = &part[3 * slot..3 * slot + 3];
+        (
+            self.scales.position_m(p),
+            f64::from(p[2]) * self.scales.p_max_w,
+        )
+    }
+}
+
+impl ObsPart for Partners {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+    fn len(&self) -> usize {
+        3 * self.n
+    }
+    fn write(&self, v: &View, i: usize, _: &[f32], out: &mut [f32]) {
+        let others = (0..v.uav_xy_m.len()).filter(|&k| k != i);
+        for (k, o) in others.zip(out.chunks_exact_mut(3)) {
+            put_uav(&self.scales, v, k, o);
+        }
+    }
+}
+
+fn put_uav(s: &ObsScales, v: &View, k: usize, out: &mut [f32]) {
+    let q = v.uav_xy_m[k];
+    out[0] = (q[0] / s.half_width_m) as f32;
+    out[1] = (q[1] / s.half_width_m) as f32;
+    out[2] = (v.uav_power_w[k] / s.p_max_w) as f32;
+}
+
+/// The `n` nearest sleeping-cell users within `radius_m`: (Δx, Δy, R_req / demand scale) each,
+/// zeros for empty slots.
+#[derive(Debug, Clone, Copy)]
+pub struct UserSlots {
+    pub n: usize,
+    pub radius_m: f64,
+    pub code: OffsetCode,
+    pub demand_scale_mbps: f64,
+}
+
+impl UserSlots {
+    pub const NAME: &'static str = "user_slots";
+    /// Values per slot.
+    pub const PER_SLOT: usize = 3;
+
+    /// Slot `s`: the user's offset from the UAV (m) and demand (Mbit/s), or None when empty.
+    pub fn slot(&self, part: &[f32], s: usize) -> Option<(Xy, f64)> {
+        let u = &part[Self::PER_SLOT * s..Self::PER_SLOT * (s + 1)];
+        if u.iter().all(|&v| v == 0.0) {
+            return None;
+        }
+        let offset = self.code.decode((f64::from(u[0]), f64::from(u[1])));
+        Some((offset, f64::from(u[2]) * self.demand_scale_mbps))
+    }
+}
+
+impl ObsPart for UserSlots {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+    fn len(&self) -> usize {
+        Self::PER_SLOT * self.n
+    }
+    fn write(&self, v: &View, i: usize, _: &[f32], out: &mut [f32]) {
+        let q = v.uav_xy_m[i];
+        let (nearest, n) = v.nearest_users(q, self.n, self.radius_m);
+        out.fill(0.0);
+        for (&(_, j), o) in nearest[..n]
+            .iter()
+            .zip(out.chunks_exact_mut(Self::PER_SLOT))
+        {
+            let p = v.users_xy_m[j];
+            let (dx, dy) = self.code.encode([p[0] - q[0], p[1] - q[1]]);
+            o[0] = dx as f32;
+            o[1] = dy as f32;
+            o[2] = (v.demand_mbps[j] / self.demand_scale_mbps) as f32;
+        }
+    }
+}
+
+/// Every cell's state code (active 1, asleep 0, failed −1).
+#[derive(Debug, Clone, Copy)]
+pub struct CellStates {
+    pub n: usize,
+}
+
+impl CellStates {
+    pub const NAME: &'static str = "cell_states";
+
+    pub fn active(part: &[f32], cell: usize) -> bool {
+        part[cell] == CellState::Active.code()
+    }
+}
+
+impl ObsPart for CellStates {
+    fn name(&self) -> &'static str {
+        Self::NAME
+    }
+    fn len(&self) -> usize {
+        self.n
+    }
+    fn write(&self, v: &View, _: usize, _: &[f32], out: &mut [f32]) {
+        for (o, s) in out.iter_mut().zip(v.cell_states) {
+            *o = s.code();
+        }
+    }
+}
+
+impl View<'_> {
+    /// The `k` (at most [`MAX_SLOTS`]) sleeping-cell users nearest to `q` within `radius_m`
+    /// (inclusive), ascending distance, exact ties to the lower user index (a stable insertion
+    /// in index order).
+    pub fn nearest_users(
+        &self,
+        q: Xy,
+        k: usize,
+        radius_m: f64,
+    ) -> ([(f64, usize); MAX_SLOTS], usize) {
+        let candidates = self.users_xy_m.iter().enumerate().filter_map(|(j, p)| {
+            let d = (p[0] - q[0]).hypot(p[1] - q[1]);
+            (self.needs_service[j] && d <= radius_m).then_some((d, j))
+        });
+        nearest_k(k, candidates)
     }
 
     /// The `k` cells with users needing service nearest to `q` (by their users' mean
     /// position), ascending distance, ties to the lower cell index.
-    pub fn nearest_clusters_k(&self, q: Xy, k: usize) -> ([(f64, usize); MAX_SLOTS], usize) {
+    pub fn nearest_cells(&self, q: Xy, k: usize) -> ([(f64, usize); MAX_SLOTS], usize) {
         let candidates = self
             .cell_centroid_xy_m
             .iter()
@@ -123,19 +337,10 @@ impl View<'_> {
         nearest_k(k, candidates)
     }
 
-    /// The `n_slots` nearest sleeping-cell users within the radius (inclusive), ascending
-    /// distance, exact ties to the lower user index (a stable insertion in index order).
-    pub fn nearest_users(&self, q: Xy) -> ([(f64, usize); MAX_SLOTS], usize) {
-        let candidates = self.users_xy_m.iter().enumerate().filter_map(|(j, p)| {
-            let d = (p[0] - q[0]).hypot(p[1] - q[1]);
-            (self.needs_service[j] && d <= self.radius_m).then_some((d, j))
-        });
-        nearest_k(self.n_slots, candidates)
-    }
-
-    /// s = [per user (x, y, R_req, needs-service) | cell states | per UAV (x, y, P)].
-    pub fn global_state(&self, out: &mut [f32]) {
-        let w = self.half_width_m;
+    /// s = [per user (x, y, R_req, needs-service) | cell states | per UAV (x, y, P)] (eq. 25,
+    /// with the UAVs and the needs-service flags SCENARIO.md adds).
+    pub fn global_state(&self, s: &ObsScales, out: &mut [f32]) {
+        let w = s.half_width_m;
         let mut at = 0;
         let mut put = |v: f64| {
             out[at] = v as f32;
@@ -144,32 +349,41 @@ impl View<'_> {
         for (j, p) in self.users_xy_m.iter().enumerate() {
             put(p[0] / w);
             put(p[1] / w);
-            put(self.demand_mbps[j] / self.demand_scale_mbps);
+            put(self.demand_mbps[j] / s.demand_scale_mbps);
             put(if self.needs_service[j] { 1.0 } else { 0.0 });
         }
-        for s in self.cell_states {
-            put(f64::from(s.code()));
+        for c in self.cell_states {
+            put(f64::from(c.code()));
         }
         for (q, p) in self.uav_xy_m.iter().zip(self.uav_power_w) {
             put(q[0] / w);
             put(q[1] / w);
-            put(p / self.p_max_w);
+            put(p / s.p_max_w);
         }
     }
 }
 
-/// How an observed offset Δ (m) is written into o_i: Δ / half-width, or Δ / (‖Δ‖ + d₀) with
-/// d₀ = `offset_scale_m` > 0 ([`View::offset`]).
+/// How an observed offset Δ (m) is written into o_i: Δ / half-width (the paper's), or, with
+/// `saturation_m` = d₀ > 0, Δ / (‖Δ‖ + d₀), which keeps the direction, stays below 1 in norm
+/// and is steep near 0 (slope 1/d₀ instead of 1/half-width). The second is the lab's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OffsetCode {
     pub half_width_m: f64,
-    pub offset_scale_m: f64,
+    pub saturation_m: f64,
 }
 
 impl OffsetCode {
+    /// The paper's Δ / half-width.
+    pub fn linear(half_width_m: f64) -> OffsetCode {
+        OffsetCode {
+            half_width_m,
+            saturation_m: 0.0,
+        }
+    }
+
     pub fn encode(&self, d: Xy) -> (f64, f64) {
-        let scale = if self.offset_scale_m > 0.0 {
-            d[0].hypot(d[1]) + self.offset_scale_m
+        let scale = if self.saturation_m > 0.0 {
+            d[0].hypot(d[1]) + self.saturation_m
         } else {
             self.half_width_m
         };
@@ -179,12 +393,9 @@ impl OffsetCode {
     /// Δ (m) back from its code u: u·half-width, or u·d₀ / (1 − ‖u‖) (‖u‖ < 1; a code at or
     /// past 1, which f32 rounding of a far offset can give, decodes as 1e6 d₀ along u).
     pub fn decode(&self, u: (f64, f64)) -> Xy {
-        if self.offset_scale_m > 0.0 {
+        if self.saturation_m > 0.0 {
             let gap = (1.0 - u.0.hypot(u.1)).max(1e-6);
-            [
-                u.0 * self.offset_scale_m / gap,
-                u.1 * self.offset_scale_m / gap,
-            ]
+            [u.0 * self.saturation_m / gap, u.1 * self.saturation_m / gap]
         } else {
             [u.0 * self.half_width_m, u.1 * self.half_width_m]
         }
@@ -232,7 +443,7 @@ mod tests {
         for d0 in [0.0, 50.0] {
             let code = OffsetCode {
                 half_width_m: 1250.0,
-                offset_scale_m: d0,
+                saturation_m: d0,
             };
             for d in [[0.0, 0.0], [3.0, -4.0], [-120.0, 35.0], [900.0, 1100.0]] {
                 let u = code.encode(d);

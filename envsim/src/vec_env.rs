@@ -2,6 +2,7 @@
 
 use crate::action::Action;
 use crate::env::{Env, StepInfo};
+use crate::spec::EnvSpec;
 use uavnes_shared::Config;
 
 pub struct VecEnv {
@@ -11,9 +12,10 @@ pub struct VecEnv {
 }
 
 impl VecEnv {
-    pub fn new(c: &Config, n: usize) -> VecEnv {
+    /// `n` environments of `spec`.
+    pub fn new(c: &Config, spec: &EnvSpec, n: usize) -> VecEnv {
         VecEnv {
-            envs: (0..n).map(|_| Env::new(c)).collect(),
+            envs: (0..n).map(|_| Env::with_spec(c, spec)).collect(),
             episodes_started: vec![0; n],
         }
     }

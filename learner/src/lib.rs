@@ -6,10 +6,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod actor_loss;
-pub mod actor_process;
 pub mod critic_input;
+pub mod extensions;
 pub mod maddpg;
-mod maddpg_lab;
 pub mod optim;
 pub mod policy_evaluation;
 pub mod rate_limiter;

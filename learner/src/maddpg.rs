@@ -22,6 +22,7 @@ use crate::critic_input::{CriticInput, Plain};
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
+pub use uavnes_actor::actor_shape;
 use uavnes_shared::config::Config;
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
@@ -57,17 +58,6 @@ impl Hyper {
             critic_grad_clip: m.critic_grad_clip as f32,
             epsilon: c.replay.epsilon,
         }
-    }
-}
-
-/// μ_i: o_i → a_i, ReLU hidden layers, tanh head.
-pub fn actor_shape(c: &Config, obs_dim: usize) -> MlpShape {
-    let mut sizes = vec![obs_dim];
-    sizes.extend(c.maddpg.actor_hidden.iter().map(|&h| h as usize));
-    sizes.push(ACTION_DIM);
-    MlpShape {
-        sizes,
-        head: Head::Tanh,
     }
 }
 
@@ -180,15 +170,8 @@ struct Buffers {
 impl Maddpg {
     /// The paper's MADDPG: critics of `maddpg.critic_input`, no extra actor-loss term.
     pub fn new(c: &Config, layout: RowLayout, rng: &mut impl Rng) -> Maddpg {
-        let input: Box<dyn CriticInput> = match crate::maddpg_lab::AfterstateInput::from_config(c) {
-            Some(a) => Box::new(a),
-            None => Box::new(Plain::new(c.maddpg.critic_input, &layout)),
-        };
-        let terms = crate::maddpg_lab::TeacherTerm::from_config(c, layout.dims.obs)
-            .into_iter()
-            .map(|t| Box::new(t) as Box<dyn ActorLossTerm>)
-            .collect();
-        Maddpg::with_parts(c, layout, input, terms, rng)
+        let input = Box::new(Plain::new(c.maddpg.critic_input, &layout));
+        Maddpg::with_parts(c, layout, input, Vec::new(), rng)
     }
 
     /// With another critic input or extra actor-loss terms (the lab's seams).

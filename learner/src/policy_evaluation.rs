@@ -6,7 +6,7 @@ use crate::train::Learner;
 use crate::train::checkpoint::TrainedActors;
 use uavnes_actor::{ActorNets, Decentralised};
 use uavnes_envsim::evaluation::{PolicyEvaluation, evaluate_traced};
-use uavnes_envsim::{Policy, baselines};
+use uavnes_envsim::{EnvSpec, Policy, baselines};
 use uavnes_shared::nn::NnError;
 use uavnes_shared::{Config, Dims};
 
@@ -50,9 +50,9 @@ pub fn actors_of(learner: &Learner) -> TrainedActors {
     }
 }
 
-/// Refuses a scenario whose observations or fleet differ from what the actors were trained on.
-pub fn check_dims(actors: &TrainedActors, config: &Config) -> Result<(), PolicyEvaluationError> {
-    let d = Dims::from_config(config);
+/// Refuses a scenario whose observations or fleet (`d`) differ from what the actors were
+/// trained on.
+pub fn check_dims(actors: &TrainedActors, d: &Dims) -> Result<(), PolicyEvaluationError> {
     if d.n_uavs != actors.dims.n_uavs || d.obs != actors.dims.obs {
         return Err(PolicyEvaluationError::Dims {
             trained_uavs: actors.dims.n_uavs,
@@ -68,11 +68,12 @@ pub fn check_dims(actors: &TrainedActors, config: &Config) -> Result<(), PolicyE
 pub fn policy_by_name(
     name: &str,
     config: &Config,
+    dims: &Dims,
     actors: Option<&TrainedActors>,
 ) -> Result<Box<dyn Policy>, PolicyEvaluationError> {
     if name == TRAINED {
         let a = actors.ok_or(PolicyEvaluationError::NoCheckpoint)?;
-        check_dims(a, config)?;
+        check_dims(a, dims)?;
         let nets = ActorNets::from_flat(&a.shape, a.dims.n_uavs, &a.params, a.weights_version)?;
         return Ok(Box::new(Decentralised::new(nets, a.dims.obs)));
     }
@@ -80,10 +81,11 @@ pub fn policy_by_name(
         .map_err(|m| PolicyEvaluationError::UnknownPolicy(format!("{m}; or `{TRAINED}`")))
 }
 
-/// Evaluates each named policy on episodes `0..episodes` of `seed`, recording
-/// [`MAP_EPISODE`] for the map; `on_episode(policy, e)` after every episode.
+/// Evaluates each named policy on episodes `0..episodes` of `seed` in the environment of
+/// `spec`, recording [`MAP_EPISODE`] for the map; `on_episode(policy, e)` after every episode.
 pub fn evaluate_policies(
     config: &Config,
+    spec: &EnvSpec,
     names: &[String],
     actors: Option<&TrainedActors>,
     episodes: u32,
@@ -91,16 +93,17 @@ pub fn evaluate_policies(
     mut on_episode: impl FnMut(&str, u32),
 ) -> Result<Vec<PolicyEvaluation>, PolicyEvaluationError> {
     // Build every policy first: a bad name fails before minutes of evaluation.
+    let dims = Dims::from_config(config).with_obs(spec.obs.len());
     let mut policies = names
         .iter()
-        .map(|n| policy_by_name(n.trim(), config, actors))
+        .map(|n| policy_by_name(n.trim(), config, &dims, actors))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(policies
         .iter_mut()
         .map(|p| {
             let name = p.name().to_string();
             let map = (!p.all_cells_on()).then_some(MAP_EPISODE);
-            evaluate_traced(config, p.as_mut(), episodes, seed, map, |e| {
+            evaluate_traced(config, spec, p.as_mut(), episodes, seed, map, |e| {
                 on_episode(&name, e)
             })
         })
@@ -113,4 +116,11 @@ pub fn all_policies() -> Vec<String> {
         .chain(baselines::BASELINES)
         .map(String::from)
         .collect()
+}
+
+/// An evaluation as one number: FNV-1a of its results' JSON (every episode's figures, to the
+/// last bit of each f64). What the digest tests pin, so that a change of behaviour shows.
+pub fn digest(results: &[PolicyEvaluation]) -> u64 {
+    let json = serde_json::to_string(results).expect("plain data serialises");
+    uavnes_shared::config::fnv1a64(json.as_bytes())
 }

@@ -4,6 +4,7 @@
 pub mod config;
 pub mod dims;
 pub mod durable;
+pub mod episode;
 pub mod streams;
 pub mod transition;
 

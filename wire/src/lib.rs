@@ -108,7 +108,7 @@ pub use transitions::{
     TransitionPublisher, TransitionSubscriber,
 };
 pub use types::{
-    ANY_ACTOR, BatchExpectation, Control, ControlMsg, EpisodeRecord, EpisodeStats, FORMAT_VERSION,
+    ANY_ACTOR, BatchExpectation, Control, ControlMsg, EpisodeRecord, EpisodeTotals, FORMAT_VERSION,
     HeaderError, LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH, REJECT_CAUSES, RefuseReason,
     RejectCause, TransitionHeader, WeightsHeader, validate_batch,
 };

@@ -24,7 +24,8 @@ use super::qos::{
 };
 use super::time::monotonic_ns;
 use super::types::{
-    BatchExpectation, EpisodeRecord, EpisodeStats, FORMAT_VERSION, TransitionHeader, validate_batch,
+    BatchExpectation, EpisodeRecord, EpisodeTotals, FORMAT_VERSION, TransitionHeader,
+    validate_batch,
 };
 use super::{PeerEvents, Recv, RunId, WireParams, drain_listener};
 
@@ -564,7 +565,7 @@ pub struct SubscriberCounters {
     pub last_age_ns: u64,
     pub max_age_ns: u64,
     /// Episode statistics summed over all accepted batches.
-    pub episodes: EpisodeStats,
+    pub episodes: EpisodeTotals,
 }
 
 /// Learner side of `transitions/<actor_id>`. Per-thread (`ipc` ports are `!Send`).
@@ -766,7 +767,7 @@ impl TransitionSubscriber {
         c.discarded_by_actor = h.discarded_before;
         c.last_age_ns = age;
         c.max_age_ns = c.max_age_ns.max(age);
-        c.episodes.merge(&h.episode_stats());
+        c.episodes.merge(&h.episode_totals());
         self.c.set(c);
         let out = f(&h, payload);
         drop(sample); // the slot goes back to the actor ...

@@ -6,6 +6,7 @@
 //! None of the types has implicit padding: every byte of a header is a named field.
 
 use iceoryx2::prelude::ZeroCopySend;
+use uavnes_shared::episode::EpisodeStats;
 
 /// Version of the wire format; bump it whenever the meaning of a field changes.
 pub const FORMAT_VERSION: u32 = 2;
@@ -172,15 +173,16 @@ fn check_actor(got: u32) -> Result<(), HeaderError> {
     }
 }
 
-/// One finished training episode, as it travels in a [`TransitionHeader`]: the figures of the
-/// envsim episode statistics (`uavnes_envsim::evaluation::EpisodeStats`, which `shared` cannot
-/// name), so the learner logs one `metrics.csv` row per episode exactly as in process.
+/// One finished training episode, as it travels in a [`TransitionHeader`]: the `#[repr(C)]`
+/// form of [`EpisodeStats`], field for field (coverage 0 and no step with sleeping-cell users
+/// where the statistics say NaN), so the learner logs one `metrics.csv` row per episode
+/// exactly as in process.
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("uavnes::EpisodeRecord")]
 pub struct EpisodeRecord {
     /// Mean over steps of the mean UAV reward.
-    pub return_per_step: f64,
+    pub reward_per_step: f64,
     /// Mean coverage over the steps with sleeping-cell users; 0 when there were none (then
     /// `steps_with_sleeping_users` is 0 and [`EpisodeRecord::coverage`] is `None`).
     pub coverage: f64,
@@ -199,7 +201,7 @@ impl EpisodeRecord {
 
     fn check(&self) -> Result<(), HeaderError> {
         for (field, v) in [
-            ("return_per_step", self.return_per_step),
+            ("reward_per_step", self.reward_per_step),
             ("coverage", self.coverage),
             ("uav_energy_j", self.uav_energy_j),
             ("system_energy_j", self.system_energy_j),
@@ -213,12 +215,45 @@ impl EpisodeRecord {
     }
 }
 
+impl From<&EpisodeStats> for EpisodeRecord {
+    fn from(e: &EpisodeStats) -> EpisodeRecord {
+        let has_cov = e.steps_with_sleeping_users > 0 && e.coverage.is_finite();
+        EpisodeRecord {
+            reward_per_step: e.reward_per_step,
+            coverage: if has_cov { e.coverage } else { 0.0 },
+            uav_energy_j: e.uav_energy_j,
+            system_energy_j: e.system_energy_j,
+            all_on_energy_j: e.all_on_energy_j,
+            steps_with_sleeping_users: if has_cov {
+                e.steps_with_sleeping_users
+            } else {
+                0
+            },
+            reserved: 0,
+        }
+    }
+}
+
+impl From<&EpisodeRecord> for EpisodeStats {
+    /// Coverage NaN when undefined, as the statistics have it.
+    fn from(r: &EpisodeRecord) -> EpisodeStats {
+        EpisodeStats {
+            coverage: r.coverage().unwrap_or(f64::NAN),
+            reward_per_step: r.reward_per_step,
+            uav_energy_j: r.uav_energy_j,
+            system_energy_j: r.system_energy_j,
+            all_on_energy_j: r.all_on_energy_j,
+            steps_with_sleeping_users: r.steps_with_sleeping_users,
+        }
+    }
+}
+
 /// Sums over the episodes of many batches (the learner's per-actor counters).
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
-pub struct EpisodeStats {
+pub struct EpisodeTotals {
     pub episodes_finished: u32,
-    /// Sum of [`EpisodeRecord::return_per_step`].
-    pub sum_return: f64,
+    /// Sum of [`EpisodeRecord::reward_per_step`].
+    pub sum_reward_per_step: f64,
     /// Sum of the defined coverages, over `episodes_with_coverage` episodes.
     pub sum_coverage: f64,
     pub episodes_with_coverage: u32,
@@ -226,11 +261,11 @@ pub struct EpisodeStats {
     pub sum_system_energy_j: f64,
 }
 
-impl EpisodeStats {
+impl EpisodeTotals {
     /// Adds one finished episode.
     pub fn add(&mut self, e: &EpisodeRecord) {
         self.episodes_finished += 1;
-        self.sum_return += e.return_per_step;
+        self.sum_reward_per_step += e.reward_per_step;
         if let Some(c) = e.coverage() {
             self.sum_coverage += c;
             self.episodes_with_coverage += 1;
@@ -240,9 +275,9 @@ impl EpisodeStats {
     }
 
     /// Adds another set of sums.
-    pub fn merge(&mut self, other: &EpisodeStats) {
+    pub fn merge(&mut self, other: &EpisodeTotals) {
         self.episodes_finished += other.episodes_finished;
-        self.sum_return += other.sum_return;
+        self.sum_reward_per_step += other.sum_reward_per_step;
         self.sum_coverage += other.sum_coverage;
         self.episodes_with_coverage += other.episodes_with_coverage;
         self.sum_uav_energy_j += other.sum_uav_energy_j;
@@ -324,8 +359,8 @@ impl TransitionHeader {
     }
 
     /// Sums of [`Self::episode_records`].
-    pub fn episode_stats(&self) -> EpisodeStats {
-        let mut s = EpisodeStats::default();
+    pub fn episode_totals(&self) -> EpisodeTotals {
+        let mut s = EpisodeTotals::default();
         for e in self.episode_records() {
             s.add(e);
         }
@@ -780,6 +815,29 @@ impl LearnerStats {
 mod tests {
     use super::*;
 
+    #[test]
+    fn episode_records_round_trip() {
+        let e = EpisodeStats {
+            coverage: 0.75,
+            reward_per_step: -0.5,
+            uav_energy_j: 10.0,
+            system_energy_j: 1000.0,
+            all_on_energy_j: 1200.0,
+            steps_with_sleeping_users: 30,
+        };
+        let back = EpisodeStats::from(&EpisodeRecord::from(&e));
+        assert_eq!(format!("{back:?}"), format!("{e:?}"));
+        let none = EpisodeStats {
+            coverage: f64::NAN,
+            steps_with_sleeping_users: 0,
+            ..e
+        };
+        let r = EpisodeRecord::from(&none);
+        assert_eq!(r.coverage(), None);
+        assert!(r.coverage.is_finite(), "NaN never goes on the wire");
+        assert!(EpisodeStats::from(&r).coverage.is_nan());
+    }
+
     fn header() -> TransitionHeader {
         TransitionHeader {
             format_version: FORMAT_VERSION,
@@ -839,7 +897,7 @@ mod tests {
         assert!(h.validate(0xabc, u32::MAX as usize, 0).is_err());
         let mut h = header();
         h.episodes_finished = 1;
-        h.episodes[0].return_per_step = f64::NAN;
+        h.episodes[0].reward_per_step = f64::NAN;
         assert!(matches!(
             h.validate(0xabc, 10, 40),
             Err(HeaderError::NonFinite { .. })

@@ -2,7 +2,8 @@
 
 use super::ConfigArgs;
 use clap::Args;
-use uavnes_learner::actor_process::{ActorExit, ActorOptions, run_actor};
+use uavnes_actor::process::{ActorOptions, run_actor};
+use uavnes_actor::worker::Exit as ActorExit;
 use uavnes_wire::RunId;
 use uavnes_wire::signals;
 
@@ -30,6 +31,7 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
     let r = run_actor(&ActorOptions {
         run: run.clone(),
         id: args.id,
+        env: (super::extensions().env)(&config),
         config,
         seed: args.seed,
     })?;

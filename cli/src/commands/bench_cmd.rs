@@ -7,7 +7,6 @@ use anyhow::Context;
 use clap::Args;
 use std::path::PathBuf;
 use uavnes_learner::maddpg::actor_shape;
-use uavnes_shared::RowLayout;
 use uavnes_wire::{MAX_ACTORS, WireParams};
 
 #[derive(Debug, Args)]
@@ -58,7 +57,7 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
             "--transports: unknown transport {t:?} (iceoryx2, socket, channel)"
         );
     }
-    let layout = RowLayout::from_config(&c);
+    let layout = super::extensions().spec(&c).layout;
     let n_params = actor_shape(&c, layout.dims.obs).n_params() * layout.dims.n_uavs;
     let ring_rows = args.ring_rows.unwrap_or(c.replay.capacity as usize);
     let max_rows = *args.batch_rows.iter().max().expect("non-empty");
@@ -66,7 +65,7 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
         ring_rows >= max_rows,
         "--ring-rows must hold at least one batch"
     );
-    let mut params = WireParams::from_config(&c, uavnes_shared::RowLayout::from_config(&c).len);
+    let mut params = WireParams::from_config(&c, layout.len);
     params.max_batch_rows = max_rows;
     let most = *args.actors.iter().max().expect("non-empty");
     uavnes_wire::run::check_shm_space(&params, n_params, most)?;

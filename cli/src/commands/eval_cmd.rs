@@ -6,7 +6,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use uavnes_learner::policy_evaluation::{self, TRAINED, check_dims, evaluate_policies};
 use uavnes_learner::train::checkpoint;
-use uavnes_shared::config::ConfigBuilder;
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -38,9 +37,10 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let ext = super::extensions();
     let actors = match &args.checkpoint {
         Some(dir) => Some(
-            checkpoint::load_actors(dir)
+            checkpoint::load_actors(dir, &ext)
                 .with_context(|| format!("loading the checkpoint of {}", dir.display()))?,
         ),
         None => None,
@@ -53,8 +53,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             );
             let dir = args.checkpoint.as_ref().expect("actors come from it");
             let mut b = match scenario {
-                Some(file) => ConfigBuilder::new().file(file)?,
-                None => ConfigBuilder::new().text(
+                Some(file) => ext.config_builder().file(file)?,
+                None => ext.config_builder().text(
                     &dir.join(checkpoint::STATE_FILE).display().to_string(),
                     &a.config.to_toml(),
                 ),
@@ -63,7 +63,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 b = b.set(s);
             }
             let c = b.build().context("configuration refused")?;
-            check_dims(a, &c).with_context(|| match scenario {
+            check_dims(a, &ext.spec(&c).layout.dims).with_context(|| match scenario {
                 Some(f) => format!("cannot evaluate {} on {}", dir.display(), f.display()),
                 None => format!("cannot evaluate {}", dir.display()),
             })?;
@@ -102,10 +102,19 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} episodes {elapsed}")
             .expect("template"),
     );
-    let results = evaluate_policies(&config, &names, actors.as_ref(), episodes, seed, |p, _| {
-        bar.set_prefix(p.to_string());
-        bar.inc(1);
-    })?;
+    let spec = ext.spec(&config);
+    let results = evaluate_policies(
+        &config,
+        &spec.env,
+        &names,
+        actors.as_ref(),
+        episodes,
+        seed,
+        |p, _| {
+            bar.set_prefix(p.to_string());
+            bar.inc(1);
+        },
+    )?;
     bar.finish_and_clear();
     let meta = ReportMeta::of(&config, seed);
     print_table(&results, &meta);

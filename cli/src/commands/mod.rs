@@ -14,8 +14,8 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use uavnes_learner::extensions::Extensions;
 use uavnes_shared::Config;
-use uavnes_shared::config::ConfigBuilder;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -82,7 +82,8 @@ pub enum ConfigCommand {
 /// embedded defaults.
 #[derive(Debug, Clone, Args, Default)]
 pub struct ConfigArgs {
-    /// A named overlay merged first: `paper` (the paper's 25 000 episodes and schedule).
+    /// A named overlay merged first: `paper` (the paper's 25 000 episodes and schedule); with
+    /// the lab built in also `teacher` and `climb`.
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
     /// A TOML file merged over the embedded default scenario.
@@ -93,9 +94,21 @@ pub struct ConfigArgs {
     pub set: Vec<String>,
 }
 
+/// What this build links beside the product: the lab's seams with the `lab` feature.
+pub fn extensions() -> Extensions {
+    #[cfg(feature = "lab")]
+    {
+        uavnes_lab::EXTENSIONS
+    }
+    #[cfg(not(feature = "lab"))]
+    {
+        Extensions::CORE
+    }
+}
+
 impl ConfigArgs {
     pub fn load(&self) -> anyhow::Result<Config> {
-        let mut b = ConfigBuilder::new();
+        let mut b = extensions().config_builder();
         if let Some(name) = &self.preset {
             b = b.preset(name)?;
         }

@@ -56,6 +56,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         Some(r) => Some(RunId::new(r)?),
         None => None,
     };
+    let ext = super::extensions();
     let (config, run_dir, seed, resume) = match &args.resume {
         Some(dir) => {
             anyhow::ensure!(
@@ -64,7 +65,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                     && args.config.preset.is_none(),
                 "--resume uses the run's own config; --config / --set / --preset are not allowed with it"
             );
-            let (state, c) = checkpoint::read_run(dir)?;
+            let (state, c) = checkpoint::read_run(dir, &ext)?;
             (c, dir.clone(), state.run_seed, true)
         }
         None => {
@@ -85,7 +86,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         args.actors,
         config.ipc.max_actors
     );
-    let mut learner = Learner::new(config.clone(), seed, run_dir.clone())?;
+    let mut learner = Learner::with_extensions(config.clone(), &ext, seed, run_dir.clone())?;
     // Everything that can refuse the run comes before the first write to the run directory.
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;
@@ -143,7 +144,14 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let episodes = args.eval_episodes.unwrap_or(config.train.eval_episodes);
     if episodes > 0 {
         // Its report lists every figure, the training curves included.
-        evaluate_run(&config, &actors_of(&learner), episodes, seed, &run_dir)?;
+        evaluate_run(
+            &config,
+            &learner.spec.env,
+            &actors_of(&learner),
+            episodes,
+            seed,
+            &run_dir,
+        )?;
     } else {
         let figures = crate::report::figures::training_curve(
             &run_dir.join("metrics.csv"),
@@ -257,7 +265,7 @@ fn train_in_process(
     );
     let mut transport = InProcess::start(
         config,
-        &learner.layout,
+        &learner.spec,
         &learner.actor_shape(),
         args.actors as usize,
         seed,
@@ -301,7 +309,7 @@ fn train_ipc(
         args.actors,
         config.ipc.max_actors
     );
-    let params = WireParams::from_config(config, uavnes_shared::RowLayout::from_config(config).len);
+    let params = WireParams::from_config(config, learner.layout.len);
     let n_params = learner.maddpg.actor_params_len();
     uavnes_wire::run::check_shm_space(&params, n_params, args.actors as usize)?;
     let exe = std::env::current_exe().context("locating this executable to spawn actors")?;
@@ -322,6 +330,7 @@ fn train_ipc(
         run: run.clone(),
         config: config.clone(),
         run_seed: seed,
+        row_len: learner.layout.len,
         n_params,
         spawner: Some(Spawner {
             exe,

@@ -64,7 +64,7 @@ pub enum FigureError {
 pub struct MetricsRow {
     pub episode: u64,
     pub actor: u32,
-    pub return_per_step: f64,
+    pub reward_per_step: f64,
     /// NaN when the episode had no sleeping-cell users.
     pub coverage: f64,
     pub uav_energy_j: f64,
@@ -79,7 +79,7 @@ pub struct MetricsRow {
 const COLUMNS: [&str; 10] = [
     "episode",
     "actor",
-    "return_per_step",
+    "reward_per_step",
     "coverage",
     "uav_energy_j",
     "system_energy_j",
@@ -137,7 +137,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>, FigureError> {
             episode: int(0)?,
             actor: u32::try_from(int(1)?)
                 .map_err(|_| parse_error(n, format!("actor: `{}` is too large", field(1))))?,
-            return_per_step: num(2)?,
+            reward_per_step: num(2)?,
             coverage: num(3)?,
             uav_energy_j: num(4)?,
             system_energy_j: num(5)?,
@@ -240,7 +240,7 @@ pub fn training_curve(
         .into_iter()
         .collect();
     let reward = Panel {
-        series: training_series(&rows, |r| r.return_per_step),
+        series: training_series(&rows, |r| r.reward_per_step),
         markers: markers.clone(),
         ..Panel::new(
             "Average reward per step during training",

@@ -8,6 +8,7 @@ pub mod figures;
 use figures::FigureError;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use uavnes_envsim::EnvSpec;
 use uavnes_envsim::episode_trace::EpisodeTrace;
 use uavnes_envsim::evaluation::{MeanCi, PolicyEvaluation};
 use uavnes_learner::policy_evaluation::{all_policies, evaluate_policies};
@@ -292,6 +293,7 @@ pub fn print_figures(paths: &[PathBuf]) {
 /// their paths.
 pub fn evaluate_run(
     config: &Config,
+    env: &EnvSpec,
     actors: &TrainedActors,
     episodes: u32,
     seed: u64,
@@ -299,6 +301,7 @@ pub fn evaluate_run(
 ) -> anyhow::Result<Vec<PathBuf>> {
     let results = evaluate_policies(
         config,
+        env,
         &all_policies(),
         Some(actors),
         episodes,

@@ -528,41 +528,22 @@ fn the_paper_preset_sets_the_papers_budget_and_schedule() {
     assert!(o.stdout.contains("episodes = 10\n"), "{}", o.stdout);
     refused(
         &["config", "show", "--preset", "nope"],
-        "unknown preset `nope` (known: paper, teacher, climb)",
+        "unknown preset `nope` (known: paper; the lab's presets need a uavnes built with --features lab)",
     );
 }
 
-/// `--preset teacher` and `--preset climb` turn on what their teachers read from o_i, and a
-/// run without the claim the teacher (and the climb) works from is refused.
+/// The lab's presets and options are refused, with how to get them, by a uavnes built without
+/// the lab (its own tests check them with the lab built in).
 #[test]
-fn the_teacher_presets_turn_on_what_their_teachers_read() {
-    for (preset, climb, refusal) in [
-        ("teacher", false, "maddpg.teacher_weight"),
-        ("climb", true, "observation.climb"),
-    ] {
-        let o = ok(&["config", "show", "--preset", preset]);
-        for line in [
-            "claim = true\n",
-            "offset_scale_m = 50.0\n",
-            "teacher_weight = 5.0\n",
-        ] {
-            assert!(
-                o.stdout.contains(line),
-                "{preset}: no {line:?} in\n{}",
-                o.stdout
-            );
-        }
-        assert_eq!(o.stdout.contains("climb = true\n"), climb, "{preset}");
+fn the_lab_presets_and_options_need_the_lab() {
+    for preset in ["teacher", "climb"] {
         refused(
-            &[
-                "config",
-                "show",
-                "--preset",
-                preset,
-                "--set",
-                "observation.claim=false",
-            ],
-            refusal,
+            &["config", "show", "--preset", preset],
+            &format!("unknown preset `{preset}`"),
         );
     }
+    refused(
+        &["config", "show", "--set", "lab.claim=true"],
+        "the [lab] options need a uavnes built with the lab",
+    );
 }

@@ -16,7 +16,7 @@ fn temp_dir(name: &str) -> PathBuf {
 /// A metrics.csv of `n` episodes with a rising reward, some NaN coverage and NaN losses.
 fn write_metrics(dir: &Path, n: u64) -> PathBuf {
     let mut csv = String::from(
-        "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s\n",
+        "episode,actor,reward_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s\n",
     );
     for e in 1..=n {
         let t = e as f64 / n as f64;

@@ -10,12 +10,12 @@
 //! [`recover`] (run before every read and write) settles a swap a crash interrupted.
 
 use super::{Counters, Learner};
+use crate::extensions::Extensions;
 use crate::maddpg::TrainedNet;
 use crate::optim::Adam;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use std::path::Path;
-use uavnes_shared::config::ConfigBuilder;
 use uavnes_shared::durable::{sync_dir, write_synced};
 use uavnes_shared::nn::{Mlp, MlpShape};
 use uavnes_shared::{Config, Dims};
@@ -264,12 +264,13 @@ pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
     })
 }
 
-/// The state and the config it stores, built (validated) and checked against its fingerprint:
-/// what `train --resume` runs with.
-pub fn read_run(run_dir: &Path) -> Result<(State, Config), CheckpointError> {
+/// The state and the config it stores, built (validated, with `ext`'s options) and checked
+/// against its fingerprint: what `train --resume` runs with.
+pub fn read_run(run_dir: &Path, ext: &Extensions) -> Result<(State, Config), CheckpointError> {
     let state = read_state(run_dir)?;
     let path = run_dir.join(STATE_FILE).display().to_string();
-    let config = ConfigBuilder::new()
+    let config = ext
+        .config_builder()
         .text(&path, &state.config_toml)
         .build()
         .map_err(|e| CheckpointError::Config {
@@ -304,9 +305,9 @@ pub struct TrainedActors {
 
 /// Reads the actor networks of `run_dir`'s checkpoint; a missing, truncated or corrupt file
 /// is an error naming it.
-pub fn load_actors(run_dir: &Path) -> Result<TrainedActors, CheckpointError> {
-    let (state, config) = read_run(run_dir)?;
-    let dims = Dims::from_config(&config);
+pub fn load_actors(run_dir: &Path, ext: &Extensions) -> Result<TrainedActors, CheckpointError> {
+    let (state, config) = read_run(run_dir, ext)?;
+    let dims = ext.spec(&config).layout.dims;
     let shape = crate::maddpg::actor_shape(&config, dims.obs);
     let (p, blob) = read_model(run_dir)?;
     let st = parse_model(&blob, &p)?;

@@ -2,16 +2,24 @@
 //! learning without shared memory (`uavnes train --in-process`).
 
 use super::transport::{BatchMeta, Sink, Source, TransportError, WeightsMsg};
+use crate::extensions::RunSpec;
+use crossbeam_channel::SendTimeoutError;
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
-use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use uavnes_actor::worker::{
+    self, BatchSink, Exit, OutBatch, Progress, WeightsSource, WorkerConfig,
+};
 use uavnes_actor::{ActorNets, Rollout};
+use uavnes_shared::Config;
+use uavnes_shared::episode::EpisodeStats;
 use uavnes_shared::nn::MlpShape;
-use uavnes_shared::{Config, RowLayout};
 use uavnes_wire::MAX_EPISODES_PER_BATCH;
+
+/// How long an actor thread waits on a channel before it looks at the stop flag again.
+const POLL: Duration = Duration::from_millis(50);
 
 struct Weights {
     version: u64,
@@ -27,10 +35,11 @@ pub struct InProcess {
 }
 
 impl InProcess {
-    /// Starts `n_actors` actor threads; they wait for the first weights.
+    /// Starts `n_actors` actor threads stepping the environments of `spec`; they wait for the
+    /// first weights.
     pub fn start(
         c: &Config,
-        layout: &RowLayout,
+        spec: &RunSpec,
         actor_shape: &MlpShape,
         n_actors: usize,
         run_seed: u64,
@@ -42,15 +51,15 @@ impl InProcess {
         for id in 0..n_actors as u32 {
             let (wtx, wrx) = bounded::<Arc<Weights>>(1);
             weights.push(wtx);
-            let (c, layout, shape, tx, stop) = (
+            let (c, spec, shape, tx, stop) = (
                 c.clone(),
-                layout.clone(),
+                spec.clone(),
                 actor_shape.clone(),
                 tx.clone(),
                 stop.clone(),
             );
             threads.push(std::thread::spawn(move || {
-                actor_thread(&c, layout, &shape, id, run_seed, &tx, &wrx, &stop)
+                actor_thread(&c, &spec, &shape, (id, run_seed), &tx, &wrx, &stop)
             }));
         }
         InProcess {
@@ -81,94 +90,151 @@ impl Drop for InProcess {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The learner's end as an actor thread's loop sees it: the shared batch channel and the stop
+/// flag.
+struct ThreadSink<'a> {
+    id: u32,
+    seq: u64,
+    tx: &'a Sender<(BatchMeta, Vec<f32>)>,
+    stop: &'a AtomicBool,
+    row_len: usize,
+}
+
+impl<'a> BatchSink for ThreadSink<'a> {
+    type Error = ();
+    type Batch<'b>
+        = ThreadBatch<'b, 'a>
+    where
+        Self: 'b;
+
+    fn tend(&mut self, _: &Progress) -> Result<Option<Exit>, ()> {
+        Ok(self.stop.load(Ordering::SeqCst).then_some(Exit::Stopped))
+    }
+
+    fn patience(&self) -> Duration {
+        POLL
+    }
+
+    fn loan(&mut self, rows: usize) -> Result<ThreadBatch<'_, 'a>, ()> {
+        Ok(ThreadBatch {
+            rows: vec![0f32; rows * self.row_len],
+            sink: self,
+        })
+    }
+}
+
+struct ThreadBatch<'b, 'a> {
+    rows: Vec<f32>,
+    sink: &'b mut ThreadSink<'a>,
+}
+
+impl OutBatch for ThreadBatch<'_, '_> {
+    type Error = ();
+
+    fn rows(&mut self) -> &mut [f32] {
+        &mut self.rows
+    }
+
+    /// Waits while the learner does not take rows (backpressure), but notices a stop.
+    fn send(self, version: u64, episodes: &[EpisodeStats]) -> Result<Option<usize>, ()> {
+        let s = self.sink;
+        let meta = BatchMeta {
+            actor_id: s.id,
+            seq: s.seq,
+            policy_version: version,
+            episodes: episodes.to_vec(),
+        };
+        s.seq += 1;
+        let mut item = (meta, self.rows);
+        loop {
+            match s.tx.send_timeout(item, POLL) {
+                Ok(()) => return Ok(Some(episodes.len())),
+                Err(SendTimeoutError::Timeout(back)) if !s.stop.load(Ordering::SeqCst) => {
+                    item = back;
+                }
+                Err(_) => return Err(()),
+            }
+        }
+    }
+}
+
+/// The weights channel of one actor thread.
+struct ThreadWeights<'a>(&'a Receiver<Arc<Weights>>);
+
+impl WeightsSource for ThreadWeights<'_> {
+    type Error = ();
+
+    fn newer(
+        &mut self,
+        after: u64,
+        timeout: Duration,
+        nets: &mut ActorNets,
+    ) -> Result<Option<bool>, ()> {
+        let w = if timeout.is_zero() {
+            self.0.try_iter().last()
+        } else {
+            match self.0.recv_timeout(timeout) {
+                Ok(w) => Some(w),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => return Err(()),
+            }
+        };
+        match w {
+            Some(w) if w.version > after => {
+                nets.set_flat(&w.params, w.version).map_err(|_| ())?;
+                Ok(Some(w.explore))
+            }
+            _ => Ok(None),
+        }
+    }
+}
+/// One actor thread: waits for the first weights, then runs the actor loop until stopped.
 fn actor_thread(
     c: &Config,
-    layout: RowLayout,
+    spec: &RunSpec,
     shape: &MlpShape,
-    id: u32,
-    run_seed: u64,
+    (id, run_seed): (u32, u64),
     tx: &Sender<(BatchMeta, Vec<f32>)>,
     weights: &Receiver<Arc<Weights>>,
     stop: &AtomicBool,
 ) {
-    let n_envs = c.train.envs_per_actor as usize;
     let first = loop {
         if stop.load(Ordering::SeqCst) {
             return;
         }
-        match weights.recv_timeout(Duration::from_millis(50)) {
+        match weights.recv_timeout(POLL) {
             Ok(w) => break w,
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => return,
         }
     };
-    let Ok(mut nets) =
-        ActorNets::from_flat(shape, layout.dims.n_uavs, &first.params, first.version)
-    else {
+    let layout = &spec.layout;
+    let n_agents = layout.dims.n_uavs;
+    let Ok(mut nets) = ActorNets::from_flat(shape, n_agents, &first.params, first.version) else {
         return;
     };
-    let mut rollout = Rollout::new(c, layout.clone(), id, run_seed, n_envs);
+    let n_envs = c.train.envs_per_actor as usize;
+    let mut rollout = Rollout::new(c, &spec.env, layout.clone(), id, run_seed, n_envs);
     rollout.set_explore(first.explore);
-    let steps_per_batch = rollout.steps_per_batch(c.ipc.batch_rows as usize);
-    let mut seq = 0;
-    // The version of the last batch sent (lockstep: one batch per version).
-    let mut sent_version = 0;
-    // Episodes travel as on the wire, at most MAX_EPISODES_PER_BATCH with a batch and the
-    // rest with the next: both transports then log (and schedule) the same episodes alike.
-    let mut finished = Vec::new();
-    let mut pending = VecDeque::new();
-    while !stop.load(Ordering::SeqCst) {
-        let newer = if c.train.lockstep && nets.version() <= sent_version {
-            match weights.recv_timeout(Duration::from_millis(50)) {
-                Ok(w) => Some(w),
-                Err(RecvTimeoutError::Timeout) => continue,
-                Err(RecvTimeoutError::Disconnected) => return,
-            }
-        } else {
-            weights.try_iter().last()
-        };
-        if let Some(w) = newer {
-            if nets.set_flat(&w.params, w.version).is_err() {
-                return;
-            }
-            rollout.set_explore(w.explore);
-            if c.train.lockstep && nets.version() <= sent_version {
-                continue;
-            }
-        }
-        let mut rows = vec![0f32; steps_per_batch * n_envs * layout.len];
-        let mut meta = BatchMeta {
-            actor_id: id,
-            seq,
-            policy_version: nets.version(),
-            episodes: Vec::new(),
-        };
-        for chunk in rows.chunks_exact_mut(n_envs * layout.len) {
-            rollout.step(&mut nets, chunk, &mut finished);
-        }
-        pending.extend(finished.drain(..));
-        let k = pending.len().min(MAX_EPISODES_PER_BATCH);
-        meta.episodes.extend(pending.drain(..k));
-        seq += 1;
-        let mut item = (meta, rows);
-        // Backpressure: wait while the learner does not take rows, but notice a stop.
-        loop {
-            match tx.send_timeout(item, Duration::from_millis(50)) {
-                Ok(()) => {
-                    sent_version = nets.version();
-                    break;
-                }
-                Err(crossbeam_channel::SendTimeoutError::Timeout(back)) => {
-                    if stop.load(Ordering::SeqCst) {
-                        return;
-                    }
-                    item = back;
-                }
-                Err(crossbeam_channel::SendTimeoutError::Disconnected(_)) => return,
-            }
-        }
-    }
+    let mut sink = ThreadSink {
+        id,
+        seq: 0,
+        tx,
+        stop,
+        row_len: layout.len,
+    };
+    // Ends when stopped, or when the learner's end of a channel is gone.
+    let _ = worker::run(
+        &mut rollout,
+        &mut nets,
+        &mut ThreadWeights(weights),
+        &mut sink,
+        WorkerConfig {
+            lockstep: c.train.lockstep,
+            batch_rows: c.ipc.batch_rows as usize,
+            max_episodes_per_batch: MAX_EPISODES_PER_BATCH,
+        },
+    );
 }
 
 impl Source for InProcess {

@@ -31,9 +31,8 @@ use serde::Serialize;
 use uavnes_envsim::evaluation::EpisodeStats as EnvEpisodeStats;
 use uavnes_shared::Config;
 use uavnes_wire::{
-    ANY_ACTOR, Control, ControlServer, EpisodeRecord, LearnerStats, MAX_ACTORS, NodeRole, Recv,
-    RefuseReason, RunId, StatsPublisher, TransitionSubscriber, WeightsPublisher, WireError,
-    WireParams,
+    ANY_ACTOR, Control, ControlServer, LearnerStats, MAX_ACTORS, NodeRole, Recv, RefuseReason,
+    RunId, StatsPublisher, TransitionSubscriber, WeightsPublisher, WireError, WireParams,
 };
 
 use super::transport::{BatchMeta, Sink, Source, TransportError, WeightsMsg};
@@ -54,36 +53,6 @@ const RUN_IN_USE_WAIT: Duration = Duration::from_secs(3);
 /// actor's last rows must not be thrown away because the learner was busy (the soak found 1 s
 /// too short with 4 actors).
 const DRAIN_GONE: Duration = Duration::from_secs(10);
-
-/// The envsim figures of one episode, as they travel in a batch header.
-pub fn record_of(e: &EnvEpisodeStats) -> EpisodeRecord {
-    let has_cov = e.steps_with_sleeping_users > 0 && e.coverage.is_finite();
-    EpisodeRecord {
-        return_per_step: e.reward_per_step,
-        coverage: if has_cov { e.coverage } else { 0.0 },
-        uav_energy_j: e.uav_energy_j,
-        system_energy_j: e.system_energy_j,
-        all_on_energy_j: e.all_on_energy_j,
-        steps_with_sleeping_users: if has_cov {
-            e.steps_with_sleeping_users
-        } else {
-            0
-        },
-        reserved: 0,
-    }
-}
-
-/// Inverse of [`record_of`] (coverage NaN when undefined, as envsim reports it).
-pub fn stats_of(r: &EpisodeRecord) -> EnvEpisodeStats {
-    EnvEpisodeStats {
-        coverage: r.coverage().unwrap_or(f64::NAN),
-        reward_per_step: r.return_per_step,
-        uav_energy_j: r.uav_energy_j,
-        system_energy_j: r.system_energy_j,
-        all_on_energy_j: r.all_on_energy_j,
-        steps_with_sleeping_users: r.steps_with_sleeping_users,
-    }
-}
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -177,6 +146,8 @@ pub struct IpcOptions {
     pub run: RunId,
     pub config: Config,
     pub run_seed: u64,
+    /// Values per transition row (the run's layout).
+    pub row_len: usize,
     /// Flat actor parameters (all agents).
     pub n_params: usize,
     /// How to start actor processes (`None`: only hand-started actors join).
@@ -332,10 +303,7 @@ impl IpcTransport {
     /// Removes what a dead run with the same id left, creates the run's services, and spawns
     /// `opts.actors` actors (they join while training starts).
     pub fn start(opts: IpcOptions) -> Result<IpcTransport, IpcError> {
-        let params = WireParams::from_config(
-            &opts.config,
-            uavnes_shared::RowLayout::from_config(&opts.config).len,
-        );
+        let params = WireParams::from_config(&opts.config, opts.row_len);
         params.validate()?;
         // A crashed run with this id (a resume) may still have actors leaving: they exit
         // within a heartbeat of noticing the dead learner. Give them a moment, then refuse.
@@ -1167,7 +1135,7 @@ impl IpcTransport {
                         meta.policy_version = h.policy_version;
                         meta.episodes.clear();
                         meta.episodes
-                            .extend(h.episode_records().iter().map(stats_of));
+                            .extend(h.episode_records().iter().map(EnvEpisodeStats::from));
                         f(meta, rows);
                     }
                     h.rows
@@ -1408,33 +1376,5 @@ impl Drop for IpcTransport {
         if self.wire.is_some() {
             let _ = self.finish(Duration::from_secs(2));
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn episode_records_round_trip() {
-        let e = EnvEpisodeStats {
-            coverage: 0.75,
-            reward_per_step: -0.5,
-            uav_energy_j: 10.0,
-            system_energy_j: 1000.0,
-            all_on_energy_j: 1200.0,
-            steps_with_sleeping_users: 30,
-        };
-        let back = stats_of(&record_of(&e));
-        assert_eq!(format!("{back:?}"), format!("{e:?}"));
-        let none = EnvEpisodeStats {
-            coverage: f64::NAN,
-            steps_with_sleeping_users: 0,
-            ..e
-        };
-        let r = record_of(&none);
-        assert_eq!(r.coverage(), None);
-        assert!(r.coverage.is_finite(), "NaN never goes on the wire");
-        assert!(stats_of(&r).coverage.is_nan());
     }
 }

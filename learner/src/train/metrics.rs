@@ -4,7 +4,7 @@
 use crate::maddpg::UpdateStats;
 use std::io::Write;
 use std::path::Path;
-use uavnes_envsim::evaluation::EpisodeStats;
+use uavnes_shared::episode::EpisodeStats;
 
 /// Running sums between two metrics rows, and the episodes waiting to be logged.
 #[derive(Debug, Clone, Default)]
@@ -51,7 +51,7 @@ pub struct MetricsWriter {
     file: std::io::BufWriter<std::fs::File>,
 }
 
-pub const HEADER: &str = "episode,actor,return_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
+pub const HEADER: &str = "episode,actor,reward_per_step,coverage,uav_energy_j,system_energy_j,critic_loss,actor_loss,updates,wall_s";
 
 /// On resume: drops the rows of episodes after the checkpoint's (a learner killed after its
 /// last checkpoint logged them; the resumed run logs those episode numbers again). Returns how

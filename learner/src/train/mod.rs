@@ -9,6 +9,7 @@ pub mod lockstep;
 pub mod metrics;
 pub mod transport;
 
+use crate::extensions::{Extensions, RunSpec};
 use crate::maddpg::{Maddpg, UpdateStats, actor_shape};
 use crate::optim::lr_at;
 use crate::rate_limiter::RateLimiter;
@@ -49,6 +50,8 @@ pub struct Counters {
 pub struct Learner {
     pub config: Config,
     pub run_seed: u64,
+    /// The environment the actors run (o_i's layout, reward terms) and the rows' layout.
+    pub spec: RunSpec,
     pub layout: RowLayout,
     pub maddpg: Maddpg,
     pub replay: Replay,
@@ -65,9 +68,28 @@ pub struct Learner {
 }
 
 impl Learner {
+    /// The paper's learner of `config` (no extension).
     pub fn new(config: Config, run_seed: u64, run_dir: PathBuf) -> anyhow::Result<Learner> {
-        let layout = RowLayout::from_config(&config);
-        let maddpg = Maddpg::new(&config, layout.clone(), &mut rng(run_seed, Stream::Init, 0));
+        Learner::with_extensions(config, &Extensions::CORE, run_seed, run_dir)
+    }
+
+    /// The learner of `config` built through `ext` (its environment spec and learner parts).
+    pub fn with_extensions(
+        config: Config,
+        ext: &Extensions,
+        run_seed: u64,
+        run_dir: PathBuf,
+    ) -> anyhow::Result<Learner> {
+        let spec = ext.spec(&config);
+        let layout = spec.layout.clone();
+        let parts = (ext.learner)(&config, &layout, &spec.env);
+        let maddpg = Maddpg::with_parts(
+            &config,
+            layout.clone(),
+            parts.critic_input,
+            parts.actor_terms,
+            &mut rng(run_seed, Stream::Init, 0),
+        );
         let replay = Replay::new(layout.len, &config.replay);
         let b = config.maddpg.batch_size as usize;
         let limiter = RateLimiter::new(&config.rate_limiter, b, config.replay.capacity as usize)
@@ -79,6 +101,7 @@ impl Learner {
             health: health::Health::new(config.train.max_nonfinite),
             config,
             run_seed,
+            spec,
             layout,
             maddpg,
             replay,

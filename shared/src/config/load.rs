@@ -1,17 +1,29 @@
 //! Defaults, then a user's file, then `--set key=value` overrides, as TOML trees; then the schema.
 
-use super::{Config, ConfigError};
+use super::{Config, ConfigError, FieldError};
 use toml::{Table, Value};
 
 /// The default scenario, compiled into every binary.
 pub const DEFAULT_TOML: &str = include_str!("default.toml");
 
 /// Named overlays, compiled in like the defaults: `--preset NAME` merges one before any file.
-pub const PRESETS: [(&str, &str); 3] = [
-    ("paper", include_str!("presets/paper.toml")),
-    ("teacher", include_str!("presets/teacher.toml")),
-    ("climb", include_str!("presets/climb.toml")),
-];
+pub const PRESETS: [(&str, &str); 1] = [("paper", include_str!("presets/paper.toml"))];
+
+/// What a crate beside the core (the lab) adds to the configuration: one table of its own with
+/// its defaults, its presets, and its checks.
+#[derive(Debug, Clone, Copy)]
+pub struct ConfigExtension {
+    /// The table it owns (`"lab"`): [`Config::lab`].
+    pub table: &'static str,
+    /// Its defaults: TOML holding that one table.
+    pub defaults: &'static str,
+    pub presets: &'static [(&'static str, &'static str)],
+    /// Every violated constraint of its options (it may read the whole config), in field order.
+    pub validate: fn(&Config) -> Vec<FieldError>,
+}
+
+/// The table of the lab's options, which a binary without the lab refuses.
+pub const LAB_TABLE: &str = "lab";
 
 /// Builds a [`Config`] from the defaults and the user's changes. Only `build` can produce a
 /// `Config`, and it validates: an invalid configuration is not representable past this point.
@@ -19,11 +31,20 @@ pub const PRESETS: [(&str, &str); 3] = [
 pub struct ConfigBuilder {
     layers: Vec<(String, String)>,
     overrides: Vec<String>,
+    extension: Option<&'static ConfigExtension>,
 }
 
 impl ConfigBuilder {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The core's configuration and `extension`'s (the lab's), when there is one.
+    pub fn with_extension(extension: Option<&'static ConfigExtension>) -> Self {
+        ConfigBuilder {
+            extension,
+            ..Self::default()
+        }
     }
 
     /// Merges a TOML file over the defaults (tables merge key by key, other values replace).
@@ -36,16 +57,22 @@ impl ConfigBuilder {
         Ok(self)
     }
 
-    /// Merges a named preset ([`PRESETS`]); an unknown name is refused with the known ones.
+    /// Merges a named preset ([`PRESETS`], then the extension's); an unknown name is refused
+    /// with the known ones.
     pub fn preset(mut self, name: &str) -> Result<Self, ConfigError> {
-        let (_, text) =
-            PRESETS
-                .iter()
-                .find(|(n, _)| *n == name)
-                .ok_or_else(|| ConfigError::Preset {
-                    given: name.to_string(),
-                    known: PRESETS.map(|(n, _)| n).join(", "),
-                })?;
+        let extra = self.extension.map_or(&[][..], |e| e.presets);
+        let known: Vec<&str> = PRESETS.iter().chain(extra).map(|(n, _)| *n).collect();
+        let Some((_, text)) = PRESETS.iter().chain(extra).find(|(n, _)| *n == name) else {
+            let hint = if self.extension.is_none() {
+                "; the lab's presets need a uavnes built with --features lab"
+            } else {
+                ""
+            };
+            return Err(ConfigError::Preset {
+                given: name.to_string(),
+                known: format!("{}{hint}", known.join(", ")),
+            });
+        };
         self.layers
             .push((format!("<preset {name}>"), (*text).to_string()));
         Ok(self)
@@ -64,23 +91,25 @@ impl ConfigBuilder {
     }
 
     pub fn build(self) -> Result<Config, ConfigError> {
-        let defaults: Table =
-            DEFAULT_TOML
-                .parse()
+        let parse = |origin: &str, text: &str| -> Result<Table, ConfigError> {
+            text.parse()
                 .map_err(|e: toml::de::Error| ConfigError::Syntax {
-                    path: "<embedded default.toml>".into(),
+                    path: origin.into(),
                     message: one_line(&e.to_string()),
-                })?;
+                })
+        };
+        let mut defaults = parse("<embedded default.toml>", DEFAULT_TOML)?;
+        if let Some(ext) = self.extension {
+            merge(
+                &mut defaults,
+                parse("<embedded lab defaults>", ext.defaults)?,
+            );
+        }
         let mut tree = defaults.clone();
         // Each step's tree, kept only to say which file or `--set` a schema error came from.
         let mut steps: Vec<(String, Table)> = Vec::new();
         for (origin, text) in &self.layers {
-            let layer: Table = text
-                .parse()
-                .map_err(|e: toml::de::Error| ConfigError::Syntax {
-                    path: origin.clone(),
-                    message: one_line(&e.to_string()),
-                })?;
+            let layer = parse(origin, text)?;
             check_layer(&defaults, &layer, origin, "")?;
             merge(&mut tree, layer);
             steps.push((origin.clone(), tree.clone()));
@@ -88,6 +117,16 @@ impl ConfigBuilder {
         for assignment in &self.overrides {
             apply_override(&mut tree, assignment)?;
             steps.push((format!("--set {assignment}"), tree.clone()));
+        }
+        // The extension's table at its defaults is left out, so a default config is the same
+        // value (and fingerprint) with and without the extension built in.
+        if let Some(ext) = self.extension
+            && tree.get(ext.table) == defaults.get(ext.table)
+        {
+            tree.remove(ext.table);
+            for (_, t) in &mut steps {
+                t.remove(ext.table);
+            }
         }
         let config: Config = match Value::Table(tree).try_into() {
             Ok(c) => c,
@@ -103,7 +142,10 @@ impl ConfigBuilder {
                 });
             }
         };
-        let errors = config.validate();
+        let mut errors = config.validate();
+        if let Some(ext) = self.extension {
+            errors.extend((ext.validate)(&config));
+        }
         if errors.is_empty() {
             Ok(config)
         } else {
@@ -127,6 +169,11 @@ fn check_layer(
             format!("{prefix}.{key}")
         };
         let Some(default) = defaults.get(key) else {
+            if prefix.is_empty() && key == LAB_TABLE {
+                return Err(ConfigError::NoLab {
+                    origin: origin.to_string(),
+                });
+            }
             return Err(ConfigError::UnknownKey {
                 origin: origin.to_string(),
                 key: path,
@@ -202,6 +249,11 @@ fn apply_override(tree: &mut Table, assignment: &str) -> Result<(), ConfigError>
     let value = parse_value(raw);
     let keys: Vec<&str> = path.split('.').collect();
     let (last, parents) = keys.split_last().expect("split yields one key at least");
+    if keys[0] == LAB_TABLE && !tree.contains_key(LAB_TABLE) {
+        return Err(ConfigError::NoLab {
+            origin: format!("--set {assignment}"),
+        });
+    }
     let mut table = tree;
     for key in parents {
         table = match table.get_mut(*key) {

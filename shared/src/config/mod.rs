@@ -8,8 +8,8 @@
 mod load;
 mod validate;
 
-pub use load::{ConfigBuilder, DEFAULT_TOML, PRESETS};
-pub use validate::{FieldError, MAX_ACTORS, MAX_UAVS};
+pub use load::{ConfigBuilder, ConfigExtension, DEFAULT_TOML, LAB_TABLE, PRESETS};
+pub use validate::{FieldError, MAX_ACTORS, MAX_UAVS, Problem};
 
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +36,11 @@ pub struct Config {
     pub rate_limiter: RateLimiter,
     pub train: Train,
     pub ipc: Ipc,
+    /// The lab's options (`[lab]`, read by the lab crate; a binary without the lab refuses
+    /// them). Absent while every lab option holds its default, so the product's fingerprint
+    /// does not depend on whether the lab is built in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lab: Option<toml::Table>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -211,18 +216,6 @@ pub struct Observation {
     pub nearest_users: u32,
     pub radius_m: f64,
     pub demand_scale_mbps: f64,
-    /// d₀ of the offset encoding Δ/(‖Δ‖ + d₀) of observed users and cells (m); 0: the paper's
-    /// Δ / half-width.
-    #[serde(default)]
-    pub offset_scale_m: f64,
-    /// Append to o_i the target of the unserved cell no partner is nearer to (envsim's
-    /// `claim` module); false: the paper's o_i.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub claim: bool,
-    /// Append to o_i the velocity of the expected-coverage climb (envsim's `climb` module), a
-    /// rule of o_i that needs the claim; false: the paper's o_i.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub climb: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -232,18 +225,6 @@ pub struct Reward {
     pub w_coverage: f64,
     /// ω2.
     pub w_energy: f64,
-    /// β of potential-based shaping (envsim's `shaping`): the critics learn
-    /// r_i + γΦ_i(s') − Φ_i(s) with Φ_i = β ω1 ĉ_i / (1 − γ), ĉ_i the coverage UAV i's position
-    /// and power promise under the mean channel. 0: eq. 19 as the paper trains on it.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub shaping: f64,
-    /// τ of ĉ_i: a user counts σ(ln(R̄/R_req)/τ), R̄ its mean-channel rate and R_req its traffic
-    /// class's mean demand (the smaller τ, the closer to the hard QoS test of eq. 12).
-    #[serde(
-        default = "default_shaping_margin",
-        skip_serializing_if = "is_default_shaping_margin"
-    )]
-    pub shaping_margin: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -280,12 +261,6 @@ pub struct Maddpg {
     pub batch_size: u32,
     pub actor_grad_clip: f64,
     pub critic_grad_clip: f64,
-    /// λ_T of the actor's λ_T·mean‖μ_i(o_i) − T(o_i)‖² towards the claim teacher T
-    /// (envsim's `claim::ClaimTeacher`, a rule of o_i alone; needs `observation.claim`), on the
-    /// rows where the critic rates T's action above μ_i's (the Q-filter of Nair et al. 2018).
-    /// 0: the paper's loss.
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub teacher_weight: f64,
     /// n: n-step returns (Sutton 1988; Ape-X DDPG and D4PG use n = 5). A replay row carries
     /// step t's o_t and a_t, R = Σ_{m<n} γ^m r_{t+m} and o_{t+n}, and its target bootstraps
     /// with γ^n. Near the episode's end the window stops at T: fewer steps, and a discount to
@@ -293,13 +268,6 @@ pub struct Maddpg {
     /// policy's, as in Ape-X. 1: the paper's one-step targets.
     #[serde(default = "default_n_step", skip_serializing_if = "is_default_n_step")]
     pub n_step: u32,
-    /// Critics read the joint observation as the joint action leaves it (envsim's
-    /// `afterstate`): each UAV's position moved by v_i Δt, its offsets to what it observes
-    /// shifted back, its power the new one; the actions stay in the input too. Needs joint
-    /// observations and linear offsets, and no reward shaping (its −Φ(s) reads the positions
-    /// before the move). false: MADDPG's (o, a).
-    #[serde(default, skip_serializing_if = "is_default")]
-    pub critic_afterstate: bool,
     pub updates_per_publish: u32,
     /// The episode from which both learning rates are multiplied by `lr_decay_factor` (the
     /// paper halves them at 5 000 of its 25 000 episodes).
@@ -434,6 +402,10 @@ pub enum ConfigError {
     Preset { given: String, known: String },
     #[error("{origin}: unknown key `{key}`")]
     UnknownKey { origin: String, key: String },
+    #[error(
+        "{origin}: the [lab] options need a uavnes built with the lab (cargo run --release -p uavnes --features lab -- …)"
+    )]
+    NoLab { origin: String },
     #[error("{origin}: `{key}` must be {expected}, got {found}")]
     WrongType {
         origin: String,
@@ -455,13 +427,9 @@ fn join_errors(errors: &[FieldError]) -> String {
         .join("; ")
 }
 
-// Options added after a release stay out of the canonical TOML while they hold their
-// default, so the fingerprint of every earlier config, and with it every earlier checkpoint and
-// peer, stays valid (`shared/tests/config.rs`, `options_at_their_defaults_keep_the_fingerprint`).
-
-fn is_default<T: Default + PartialEq>(v: &T) -> bool {
-    *v == T::default()
-}
+// An option added after a release stays out of the canonical TOML while it holds its default,
+// so the fingerprint of every earlier config, and with it every earlier checkpoint and peer,
+// stays valid (`shared/tests/config.rs`).
 
 fn default_true() -> bool {
     true
@@ -469,14 +437,6 @@ fn default_true() -> bool {
 
 fn is_true(v: &bool) -> bool {
     *v
-}
-
-fn default_shaping_margin() -> f64 {
-    0.5
-}
-
-fn is_default_shaping_margin(v: &f64) -> bool {
-    *v == default_shaping_margin()
 }
 
 fn default_n_step() -> u32 {

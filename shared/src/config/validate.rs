@@ -1,6 +1,6 @@
 //! One error per bad field, so a user fixes a config in one go.
 
-use super::{Config, CriticInput, OnFull, TrafficKind};
+use super::{Config, OnFull, TrafficKind};
 
 /// Most UAVs an observation, a wire header and the per-UAV statistics are laid out for.
 pub const MAX_UAVS: u32 = 16;
@@ -257,18 +257,9 @@ impl Config {
         c.at_least_one("observation.nearest_users", o.nearest_users.into());
         c.positive("observation.radius_m", o.radius_m);
         c.positive("observation.demand_scale_mbps", o.demand_scale_mbps);
-        c.non_negative("observation.offset_scale_m", o.offset_scale_m);
 
         c.non_negative("reward.w_coverage", self.reward.w_coverage);
         c.non_negative("reward.w_energy", self.reward.w_energy);
-        c.range("reward.shaping", self.reward.shaping, 0.0, 10.0);
-        c.positive("reward.shaping_margin", self.reward.shaping_margin);
-        if self.reward.shaping > 0.0 && self.maddpg.gamma >= 1.0 {
-            c.inconsistent(
-                "reward.shaping",
-                "needs maddpg.gamma < 1: the potential is β ω1 ĉ_i / (1 − γ)".to_string(),
-            );
-        }
 
         let b = &self.baselines;
         c.at_least_one("baselines.knn_restarts", b.knn_restarts.into());
@@ -308,7 +299,6 @@ impl Config {
         c.at_least_one("maddpg.batch_size", m.batch_size.into());
         c.positive("maddpg.actor_grad_clip", m.actor_grad_clip);
         c.positive("maddpg.critic_grad_clip", m.critic_grad_clip);
-        c.non_negative("maddpg.teacher_weight", m.teacher_weight);
         c.at_least_one("maddpg.n_step", m.n_step.into());
         if m.n_step > self.episode.steps {
             c.inconsistent(
@@ -317,44 +307,6 @@ impl Config {
                     "spans more steps than an episode has (episode.steps = {})",
                     self.episode.steps
                 ),
-            );
-        }
-        if m.critic_afterstate && m.critic_input != CriticInput::JointObservations {
-            c.inconsistent(
-                "maddpg.critic_afterstate",
-                "moves the UAVs within the joint observations: set maddpg.critic_input = \"joint_observations\"".into(),
-            );
-        }
-        if m.critic_afterstate && self.reward.shaping > 0.0 {
-            c.inconsistent(
-                "maddpg.critic_afterstate",
-                "cannot learn reward.shaping > 0: the shaped reward's −Φ(s) reads the positions before the move, which the afterstate hides".into(),
-            );
-        }
-        if m.critic_afterstate && self.observation.offset_scale_m > 0.0 {
-            c.inconsistent(
-                "maddpg.critic_afterstate",
-                "needs offsets linear in the move: set observation.offset_scale_m = 0".into(),
-            );
-        }
-        if self.observation.climb && !self.observation.claim {
-            c.inconsistent(
-                "observation.climb",
-                "climbs around the claimed target that o_i carries: set observation.claim = true"
-                    .into(),
-            );
-        }
-        if self.observation.climb && m.critic_afterstate {
-            c.inconsistent(
-                "observation.climb",
-                "is not moved by maddpg.critic_afterstate: set one of them to false".into(),
-            );
-        }
-        if m.teacher_weight > 0.0 && !self.observation.claim {
-            c.inconsistent(
-                "maddpg.teacher_weight",
-                "the teacher reads the claimed target from o_i: set observation.claim = true"
-                    .into(),
             );
         }
         c.at_least_one("maddpg.updates_per_publish", m.updates_per_publish.into());

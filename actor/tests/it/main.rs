@@ -1,0 +1,5 @@
+//! The actor's tests, one test binary: the rollout's rows against the environment stepped by
+//! hand, and the actor loop's contract against a scripted learner.
+
+mod rollout;
+mod worker;

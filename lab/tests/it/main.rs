@@ -1,0 +1,13 @@
+//! The lab's tests, one test binary: its parts of o_i (claim, climb), its critic input
+//! (afterstate), its reward term (shaping), its learner parts in MADDPG's update, its config
+//! and presets, and that its observation parts allocate nothing.
+
+mod afterstate;
+mod claim;
+mod climb;
+mod common;
+mod config;
+mod learner_parts;
+mod no_alloc;
+mod presets;
+mod shaping;
