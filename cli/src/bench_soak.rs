@@ -20,8 +20,8 @@ use uavnes_shared::Config;
 use uavnes_shared::config::OnFull;
 use uavnes_wire::{RunId, WireParams};
 
-use uavnes_learner::supervisor::Spawner;
 use uavnes_learner::train::Learner;
+use uavnes_learner::train::ipc::Spawner;
 use uavnes_learner::train::ipc::{
     IpcOptions, IpcSummary, IpcTransport, LearnerView, Request, SharedView,
 };

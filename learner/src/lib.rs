@@ -13,5 +13,4 @@ pub mod optim;
 pub mod policy_evaluation;
 pub mod rate_limiter;
 pub mod replay;
-pub mod supervisor;
 pub mod train;

@@ -103,6 +103,21 @@ pub fn table(results: &[PolicyEvaluation]) -> String {
             fraction(m.qos_held)
         );
     }
+    // Coverage is undefined in an episode where no user ever needed a UAV (its mean and CI
+    // are over the others): say so when that happened.
+    let run = results.first().map_or(0, |r| r.episodes.len());
+    let defined = results
+        .iter()
+        .map(|r| r.summary().coverage.n)
+        .filter(|&n| n > 0)
+        .min()
+        .unwrap_or(0);
+    if defined < run {
+        let _ = writeln!(
+            s,
+            "coverage is over the {defined} of {run} episodes in which some user needed a UAV (its cell asleep or failed)"
+        );
+    }
     s
 }
 

@@ -137,6 +137,30 @@ fn bad_config_files_are_refused_in_one_line_by_every_command() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A "config" that is a device or a pipe, or larger than 1 MiB, is refused before it is read
+/// (reading `/dev/zero` would never end), by every command, and nothing is written.
+#[test]
+fn configs_that_are_not_files_or_too_large_are_refused_before_reading() {
+    refused_everywhere("/dev/zero", "config file /dev/zero is not a regular file");
+    let dir = unique("big");
+    let big = write(&dir, "big.toml", &vec![b'#'; (1 << 20) + 1]);
+    refused_everywhere(&big, "more than the 1 MiB a config may be");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `train --episodes 0` is refused by the command line, before anything is written.
+#[test]
+fn training_zero_episodes_is_refused_before_anything_is_written() {
+    let out = unique("zero");
+    let o = out.display().to_string();
+    let out_status = run(&["train", "--episodes", "0", "--out", &o]);
+    assert_eq!(out_status.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out_status.stderr);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("--episodes"), "{stderr}");
+    assert!(!out.exists(), "{} was created", out.display());
+}
+
 #[test]
 fn truncated_config_files_are_refused_or_accepted_never_panic() {
     let dir = unique("cut");

@@ -265,7 +265,8 @@ fn a_killed_learner_resumes_from_its_last_checkpoint() {
     assert!(!run.files().is_empty(), "a crash leaves files behind");
     let at = checkpoint_episodes(&run).expect("the checkpoint survives the kill");
     let rows_at = u(&run.state()["counters"]["rows_received"]);
-    let mut resumed = run.resume(2, episodes, &[]);
+    // Without --episodes: the run goes on to its own target, 150.
+    let mut resumed = run.resume(2, None, &[]);
     let st = resumed
         .wait_exit(Duration::from_secs(90))
         .unwrap_or_else(|| panic!("the resumed run did not finish:\n{}", resumed.transcript()));

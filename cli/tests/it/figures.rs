@@ -211,7 +211,7 @@ fn read_metrics_parses_nan_and_names_the_bad_line() {
     lines[5] = lines[5].replacen(",", ",x", 3);
     std::fs::write(&path, lines.join("\n")).unwrap();
     match figures::read_metrics(&path) {
-        Err(FigureError::Parse { line, .. }) => assert_eq!(line, 6),
+        Err(figures::MetricsError::Parse { line, .. }) => assert_eq!(line, 6),
         other => panic!("expected a parse error, got {other:?}"),
     }
     let message = figures::training_curve(&path, &dir, None)

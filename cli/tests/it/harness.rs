@@ -310,7 +310,8 @@ impl Run {
     }
 
     /// `uavnes train --resume RUN_DIR --run ID` (the run's own config; no --set allowed).
-    pub fn resume(&self, actors: u32, episodes: &str, extra: &[&str]) -> Proc {
+    /// `train --resume` of this run; without `episodes` it trains to the run's own target.
+    pub fn resume(&self, actors: u32, episodes: Option<&str>, extra: &[&str]) -> Proc {
         let dir = self.dir.display().to_string();
         let actors = actors.to_string();
         let mut args = vec![
@@ -321,11 +322,12 @@ impl Run {
             &self.id,
             "--actors",
             &actors,
-            "--episodes",
-            episodes,
             "--eval-episodes",
             "0",
         ];
+        if let Some(e) = episodes {
+            args.extend(["--episodes", e]);
+        }
         args.extend_from_slice(extra);
         Proc::spawn(&args)
     }

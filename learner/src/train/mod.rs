@@ -169,7 +169,7 @@ impl Learner {
         let mut metrics = MetricsWriter::open(&self.run_dir.join("metrics.csv"))?;
         let start = Instant::now() - Duration::from_secs_f64(self.counters.wall_s);
         let lockstep = self.config.train.lockstep;
-        let mut totals = Totals::default();
+        let mut totals = Totals::new();
         let mut round = lockstep::Round::default();
         let mut last_checkpoint = self.counters.episodes;
         let mut checkpoint_failures = 0u32;

@@ -22,6 +22,9 @@ pub struct ConfigExtension {
     pub validate: fn(&Config) -> Vec<FieldError>,
 }
 
+/// The largest config file read: far above any real one (the defaults are 9 KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 /// The table of the lab's options, which a binary without the lab refuses.
 pub const LAB_TABLE: &str = "lab";
 
@@ -48,10 +51,44 @@ impl ConfigBuilder {
     }
 
     /// Merges a TOML file over the defaults (tables merge key by key, other values replace).
+    /// Refuses what is not a regular file (a device, a pipe) or is larger than
+    /// [`MAX_CONFIG_BYTES`], before reading it.
     pub fn file(mut self, path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let read_error = |source| ConfigError::Read {
             path: path.display().to_string(),
             source,
+        };
+        let meta = std::fs::metadata(path).map_err(read_error)?;
+        if !meta.is_file() {
+            return Err(ConfigError::NotAFile {
+                path: path.display().to_string(),
+            });
+        }
+        if meta.len() > MAX_CONFIG_BYTES {
+            return Err(ConfigError::TooLarge {
+                path: path.display().to_string(),
+                bytes: meta.len(),
+            });
+        }
+        // Read at most one byte past the bound: a file that grows meanwhile is refused too.
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(
+            &mut std::io::Read::take(
+                std::fs::File::open(path).map_err(read_error)?,
+                MAX_CONFIG_BYTES + 1,
+            ),
+            &mut bytes,
+        )
+        .map_err(read_error)?;
+        if bytes.len() as u64 > MAX_CONFIG_BYTES {
+            return Err(ConfigError::TooLarge {
+                path: path.display().to_string(),
+                bytes: bytes.len() as u64,
+            });
+        }
+        let text = String::from_utf8(bytes).map_err(|_| ConfigError::Syntax {
+            path: path.display().to_string(),
+            message: "not UTF-8 text".into(),
         })?;
         self.layers.push((path.display().to_string(), text));
         Ok(self)

@@ -8,7 +8,9 @@
 mod load;
 mod validate;
 
-pub use load::{ConfigBuilder, ConfigExtension, DEFAULT_TOML, LAB_TABLE, PRESETS};
+pub use load::{
+    ConfigBuilder, ConfigExtension, DEFAULT_TOML, LAB_TABLE, MAX_CONFIG_BYTES, PRESETS,
+};
 pub use validate::{FieldError, MAX_ACTORS, MAX_UAVS, Problem};
 
 use serde::{Deserialize, Serialize};
@@ -394,6 +396,10 @@ pub enum ConfigError {
         path: String,
         source: std::io::Error,
     },
+    #[error("config file {path} is not a regular file")]
+    NotAFile { path: String },
+    #[error("config file {path} is {bytes} bytes, more than the 1 MiB a config may be")]
+    TooLarge { path: String, bytes: u64 },
     #[error("config file {path} is not valid TOML: {message}")]
     Syntax { path: String, message: String },
     #[error("bad override `{given}`: {reason}")]
