@@ -1,6 +1,6 @@
 //! `uavnes bench soak --seconds S`: a real multi-process training (the learner in this
 //! process, actors spawned as processes) while actors join and leave all the time: every
-//! `period` the run scales up by `extra` actors, SIGKILLs one actor (the supervisor respawns
+//! `period` the run scales up by `extra` actors, SIGKILLs one actor (the learner respawns
 //! it), and scales back down. Every second it samples what would grow if something leaked:
 //! this process's RSS (`VmRSS`, and `RssAnon` without the mapped shared memory) and open file
 //! descriptors (`/proc/self/fd`), the bytes the run's files hold in `/dev/shm`, and the rows

@@ -15,12 +15,13 @@ pub struct Action {
 pub struct Limits {
     pub v_max_mps: f64,
     pub p_max_w: f64,
-    /// P^max_Σ of eq. P1 (sum power), W.
+    /// P^max_Σ of eq. 23 (P1's sum-power constraint; eq. 3 per step), W.
     pub sum_power_cap_w: f64,
 }
 
 impl Limits {
-    /// v_max, P_max and P^max_Σ = `uav.sum_power_fraction`·N·P_max from the config.
+    /// v_max, P_max and P^max_Σ = `uav.sum_power_fraction`·N·P_max (eqs. 3 and 23) from the
+    /// config.
     pub fn from_config(c: &uavnes_shared::Config) -> Limits {
         Limits {
             v_max_mps: c.uav.v_max_mps,
@@ -29,7 +30,8 @@ impl Limits {
         }
     }
 
-    /// Actor output a ∈ [−1, 1]³ → (a_x·v_max, a_y·v_max, (a_P + 1)/2·P_max).
+    /// Actor output a ∈ [−1, 1]³ → a_i = (a_x·v_max, a_y·v_max, (a_P + 1)/2·P_max) (eq. 26),
+    /// so 0 ≤ P_i ≤ P_max (eq. 22).
     pub fn from_tanh(&self, a: [f32; 3]) -> Action {
         Action {
             v_mps: [
@@ -40,7 +42,7 @@ impl Limits {
         }
     }
 
-    /// The inverse of [`Limits::from_tanh`] (for recording a baseline's actions).
+    /// The inverse of [`Limits::from_tanh`] (eq. 26; for recording a baseline's actions).
     pub fn to_tanh(&self, a: &Action) -> [f32; 3] {
         [
             (a.v_mps[0] / self.v_max_mps) as f32,
@@ -49,7 +51,8 @@ impl Limits {
         ]
     }
 
-    /// ‖v‖ ≤ v_max by scaling with min(1, v_max/‖v‖), direction kept (eq. 1). NaN becomes 0.
+    /// ‖v‖ ≤ v_max by scaling with min(1, v_max/‖v‖), direction kept (eqs. 1 and 21;
+    /// the paper writes ‖Δv‖ in 21 and no acceleration limit is coded). NaN becomes 0.
     pub fn clip_velocity(&self, v: Xy) -> Xy {
         let v = [finite_or_zero(v[0]), finite_or_zero(v[1])];
         let speed = v[0].hypot(v[1]);
@@ -61,8 +64,8 @@ impl Limits {
         }
     }
 
-    /// Each P_i into [0, P_max] (eq. 2), then all scaled by min(1, cap/ΣP) (eq. 3). Returns the
-    /// scale factor.
+    /// Each P_i into [0, P_max] (eqs. 2 and 22), then all scaled by min(1, cap/ΣP) (eqs. 3 and
+    /// 23). Returns the scale factor.
     pub fn cap_powers(&self, powers_w: &mut [f64]) -> f64 {
         for p in powers_w.iter_mut() {
             *p = finite_or_zero(*p).clamp(0.0, self.p_max_w);

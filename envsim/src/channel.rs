@@ -159,7 +159,7 @@ impl ChannelModel {
         (demand_mbps / self.cell_capacity_mbps).min(1.0)
     }
 
-    /// R = B·log2(1 + γ), bit/s (eq. 11).
+    /// R = B·log2(1 + γ), bit/s (eq. 9).
     pub fn rate_bps(&self, sinr: f64) -> f64 {
         self.bandwidth_hz * sinr.ln_1p() / std::f64::consts::LN_2
     }

@@ -4,7 +4,7 @@
 //! A step t, in the order `vectors/README.md` fixes: clip the velocities and move (eq. 1), clip
 //! and cap the powers (eqs. 2–3), evaluate the radio at the new positions on the fading of step
 //! t, which was drawn before the actions were chosen (eqs. 8–12), charge the energy (eqs.
-//! 13–16), pay the reward (eq. 19); then advance traffic and cell states to t + 1 and draw its
+//! 13–16), pay the reward (eq. 27); then advance traffic and cell states to t + 1 and draw its
 //! fading.
 
 use crate::action::{Action, Limits, move_uav};
@@ -353,7 +353,8 @@ impl Env {
         // move (in `step`), or at candidate positions by a policy that searches (Greedy).
     }
 
-    /// Applies the fleet's actions (physical units) and advances one step.
+    /// Applies the fleet's actions (physical units) and advances one step. Reports the fleet's
+    /// coverage C(t) of problem P1 (eq. 17), E_UAV = Σ_i E_i (eq. 16) and pays r_i (eq. 27).
     pub fn step(&mut self, actions: &[Action]) -> StepInfo {
         let n = self.uav_xy_m.len();
         assert_eq!(actions.len(), n, "one action per UAV");
@@ -382,7 +383,7 @@ impl Env {
             let e = self
                 .uav_energy
                 .energy_j(self.speeds_mps[i], self.uav_power_w[i]);
-            // Eq. 19: r_i = ω1 C_i − ω2 E_i / E_max (what evaluation reports).
+            // Eq. 27: r_i = ω1 C_i − ω2 E_i / E_max (what evaluation reports).
             let energy_term = self.w_energy * e / self.e_max_j;
             let r19 = self.w_coverage * self.c_per_uav[i] - energy_term;
             info.mean_reward += r19 / n as f64;

@@ -83,7 +83,8 @@ pub struct ObsLayout {
 }
 
 impl ObsLayout {
-    /// The paper's o_i: own state, partners, the nearest sleeping-cell users, the cell states.
+    /// The paper's o_i (eq. 24): own state, partners, the nearest sleeping-cell users, the cell
+    /// states.
     pub fn paper(c: &Config) -> ObsLayout {
         let scales = ObsScales::from_config(c);
         let n = c.uav.count as usize;

@@ -1,5 +1,5 @@
 //! SINR, rate, best-SINR association and QoS coverage of one step (paper eqs. 8–12 and the
-//! C_i of eq. 19), for the users whose home cell is not active.
+//! C_i of eq. 27), for the users whose home cell is not active.
 
 use crate::channel::ChannelModel;
 use crate::layout::{Xy, distance_m};
@@ -71,7 +71,8 @@ impl Links {
         self.gbs_interference_w.push(gbs_interference_w);
     }
 
-    /// Recomputes the gains of UAV `i` at position `q` (fading kept).
+    /// Recomputes the gains |h_ij|² = w_ij·|h̃_ij|² of UAV `i` at position `q` (eq. 5; fading
+    /// kept).
     pub fn set_uav_position(&mut self, ch: &ChannelModel, i: usize, q: Xy) {
         let n = self.n_uavs;
         self.gain.resize(self.users.len() * n, 0.0);
@@ -81,6 +82,7 @@ impl Links {
         }
     }
 
+    /// Recomputes every UAV's gains at `uav_xy` (eq. 5).
     pub fn set_positions(&mut self, ch: &ChannelModel, uav_xy: &[Xy]) {
         for (i, q) in uav_xy.iter().enumerate() {
             self.set_uav_position(ch, i, *q);
@@ -100,7 +102,8 @@ impl Links {
         powers_w[i] * g[i] / (ch.noise_w + interference + self.gbs_interference_w[s])
     }
 
-    /// Association and coverage at the given (capped) powers (eqs. 9–12).
+    /// Association and coverage at the given (capped) powers (eqs. 9–12): one UAV per user at
+    /// most, a_ij ∈ {0, 1} (eqs. 11, 19 and 20), a served user covered when R_ij ≥ R_req,j (eqs. 12 and 18).
     pub fn evaluate(&self, ch: &ChannelModel, powers_w: &[f64], out: &mut Coverage) {
         out.uav_of.clear();
         out.best_rate_bps.clear();

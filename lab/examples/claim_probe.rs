@@ -5,7 +5,8 @@
 //! steps. The branches run on copies of the environment with the same random numbers, so the
 //! return difference G_towards − G_away is the one step's true effect. The probe compares it
 //! with the critic's Q_towards − Q_away, and reports how the actors' headings and the critics'
-//! action gradients line up with the target. docs/experiments.md (session 8) has the numbers.
+//! action gradients line up with the target. docs/experiments.md, "What the critics say
+//! about a step towards the target", has the numbers.
 //!
 //! `cargo run --release -p uavnes-lab --example claim_probe RUN_DIR [EPISODES]`
 //! (default 10).

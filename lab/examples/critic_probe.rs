@@ -4,7 +4,8 @@
 //! actor for H steps. The true discounted returns Σ γ^k r_i of the three branches come from
 //! copies of the environment (the same random numbers in each), so the only difference is the
 //! one action. A critic whose gradient is informative makes "along" beat "against" in most
-//! states; 50 % is a coin. docs/experiments.md (session 5) has the numbers.
+//! states; 50 % is a coin. docs/experiments.md, "Do the critics' gradients point the right
+//! way?", has the numbers.
 //!
 //! `cargo run --release -p uavnes-lab --example critic_probe RUN_DIR [EPISODES [DELTA]]`
 //! (defaults 10 and 0.3; the critics must read the joint observations, the default).

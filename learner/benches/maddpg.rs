@@ -1,7 +1,6 @@
 //! One MADDPG update (N = 3, default network sizes) at batch 128 (the default), 256 and 1024,
-//! for both critic inputs, for the afterstate critics (`maddpg.critic_afterstate`) and for
-//! critics with layer norm (`maddpg.critic_layer_norm`), with the achieved GEMM GFLOP/s printed
-//! (forward and backward products counted).
+//! for both critic inputs, with the achieved GEMM GFLOP/s printed (forward and backward
+//! products counted). (The lab's afterstate critics were timed by this bench at 411f98d.)
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -26,8 +25,8 @@ fn bwd(sizes: &[usize], b: usize) -> f64 {
     2.0 * fwd(sizes, b) - 2.0 * (b * sizes[0] * sizes[1]) as f64
 }
 
-/// `input_grad_cols`: the critic input columns whose gradient the actor step needs (a_i's 3,
-/// or the afterstate's whole row).
+/// `input_grad_cols`: the critic input columns whose gradient the actor step needs (a_i's 3
+/// for the plain critic input).
 fn update_flops(
     actor: &[usize],
     critic: &[usize],
@@ -45,20 +44,11 @@ fn update_flops(
 }
 
 fn bench(c: &mut Criterion) {
-    // (critic input, afterstate, layer norm)
-    let variants = [
-        ("global_state", false, false),
-        ("joint_observations", false, false),
-        ("joint_observations", true, false),
-        ("joint_observations", false, true),
-    ];
-    for (critic_input, afterstate, layer_norm) in variants {
+    for critic_input in ["global_state", "joint_observations"] {
         for b in [128usize, 256, 1024] {
             let cfg = ConfigBuilder::new()
                 .set(&format!("maddpg.batch_size={b}"))
                 .set(&format!("maddpg.critic_input={critic_input}"))
-                .set(&format!("maddpg.critic_afterstate={afterstate}"))
-                .set(&format!("maddpg.critic_layer_norm={layer_norm}"))
                 .set("rate_limiter.min_size_to_sample=2048")
                 .build()
                 .unwrap();
@@ -81,16 +71,8 @@ fn bench(c: &mut Criterion) {
             let mut pr = Vec::new();
             let a = m.actors[0].net.shape().sizes.clone();
             let q = m.critics[0].net.shape().sizes.clone();
-            let grad_cols = if afterstate { q[0] } else { ACTION_DIM };
-            let flops = update_flops(&a, &q, layout.dims.n_uavs, b, grad_cols);
-            let input = if afterstate {
-                "afterstate"
-            } else if layer_norm {
-                "layer_norm"
-            } else {
-                critic_input
-            };
-            let name = format!("maddpg_update/{input}/batch_{b}");
+            let flops = update_flops(&a, &q, layout.dims.n_uavs, b, ACTION_DIM);
+            let name = format!("maddpg_update/{critic_input}/batch_{b}");
             let mut elapsed = std::time::Duration::ZERO;
             let mut iters = 0u64;
             c.bench_function(&name, |bch| {

@@ -21,9 +21,9 @@ pub struct RowLayout {
     pub reward: Range<usize>,
     pub next_state: Range<usize>,
     pub next_obs: Range<usize>,
-    /// γ_row, the discount of the row's bootstrap: y = r + γ_row Q'(s', a'). γ^{k·m} for a row
-    /// spanning m decisions of k steps (`maddpg.n_step`, `maddpg.action_repeat`); it is written
-    /// per row because a window cut short by the episode's end spans fewer decisions.
+    /// γ_row, the discount of the row's bootstrap: y = r + γ_row Q'(s', a'). γ^m for a row
+    /// spanning m steps (`maddpg.n_step`); it is written per row because a window cut short by
+    /// the episode's end spans fewer steps.
     pub discount: usize,
     /// 1.0 when s' ends the episode (time limit), else 0.0. Information only: the episode is
     /// truncated, not terminated, so the target bootstraps through it.

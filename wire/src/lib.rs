@@ -44,7 +44,7 @@
 //! [`TransitionPublisher::loan`], write rows into the loaned shared memory, `send` } with
 //! [`ControlClient::send`]`(Heartbeat)` now and then -> `Leave`.
 //!
-//! Why the order matters (measured, see `tests/wire_ipc.rs`): until a subscriber has attached
+//! Why the order matters (measured, see `wire/tests/it/ipc.rs`): until a subscriber has attached
 //! to a new publisher (`update_connections`, which `receive`, `has_samples` and `take_events`
 //! call), the publisher fills the connection's buffer, and after that iceoryx2 discards every
 //! further sample at once (0 receivers, no backpressure). The sequence numbers make any such

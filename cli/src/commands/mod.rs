@@ -144,7 +144,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// The `uavnes` binary: parse, run, and report an error as one line with a non-zero exit.
-/// (The end-to-end tests build their own copy of the binary around this function.)
 pub fn main_entry() -> ExitCode {
     // iceoryx2 reports recoverable conditions (stale nodes it cleans up, a port that went
     // away) as warnings on stderr; we handle them. IOX2_LOG_LEVEL overrides.

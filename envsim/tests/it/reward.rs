@@ -1,4 +1,4 @@
-//! The reward the critics learn against eq. 19, which evaluation reports.
+//! The reward the critics learn against eq. 27, which evaluation reports.
 
 use uavnes_envsim::{Action, Env, baselines};
 use uavnes_shared::config::ConfigBuilder;

@@ -9,5 +9,6 @@ mod common;
 mod config;
 mod learner_parts;
 mod no_alloc;
+mod offset_code;
 mod presets;
 mod shaping;

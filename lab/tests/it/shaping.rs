@@ -24,52 +24,46 @@ fn potential(env: &Env, i: usize) -> f64 {
 /// episode telescope to γ^T Φ_i(s_T) − Φ_i(s_0).
 #[test]
 fn shaping_adds_a_telescoping_potential_difference_and_changes_nothing_else() {
-    {
-        let coverage = "eq. 19";
-        let mut shaped = env_with(&["lab.shaping=1.5"]);
-        let mut plain = env_with(&[]);
-        let c = uavnes_shared::Config::default_scenario();
-        let gamma = c.maddpg.gamma;
-        let mut policy = baselines::by_name("random", &c).unwrap();
-        let n = plain.dims.n_uavs;
-        let mut actions = vec![Action::default(); n];
-        for seed in [2u64, 9] {
-            shaped.reset(seed);
-            plain.reset(seed);
-            policy.reset(&plain, seed);
-            let phi_0: Vec<f64> = (0..n).map(|i| potential(&shaped, i)).collect();
+    let mut shaped = env_with(&["lab.shaping=1.5"]);
+    let mut plain = env_with(&[]);
+    let c = uavnes_shared::Config::default_scenario();
+    let gamma = c.maddpg.gamma;
+    let mut policy = baselines::by_name("random", &c).unwrap();
+    let n = plain.dims.n_uavs;
+    let mut actions = vec![Action::default(); n];
+    for seed in [2u64, 9] {
+        shaped.reset(seed);
+        plain.reset(seed);
+        policy.reset(&plain, seed);
+        let phi_0: Vec<f64> = (0..n).map(|i| potential(&shaped, i)).collect();
+        assert!(phi_0.iter().any(|p| *p != 0.0), "Φ(s_0) is all 0");
+        let mut added = vec![0.0; n];
+        let mut discount = 1.0;
+        let mut nonzero = 0;
+        loop {
+            policy.act(&plain, &mut actions);
+            let a = shaped.step(&actions);
+            let b = plain.step(&actions);
+            assert_eq!(a, b, "shaping changed the environment");
+            for ((sum, r), p) in added.iter_mut().zip(shaped.rewards()).zip(plain.rewards()) {
+                let f = r - p;
+                nonzero += usize::from(f.abs() > 1e-9);
+                *sum += discount * f;
+            }
+            discount *= gamma;
+            if a.done {
+                break;
+            }
+        }
+        assert!(nonzero > 50, "shaping added {nonzero} terms");
+        for i in 0..n {
+            // `discount` is γ^T now.
+            let want = discount * potential(&shaped, i) - phi_0[i];
             assert!(
-                phi_0.iter().any(|p| *p != 0.0),
-                "{coverage}: Φ(s_0) is all 0"
+                (added[i] - want).abs() < 1e-9 * (1.0 + want.abs()),
+                "seed {seed} agent {i}: Σ γ^t F_t = {} vs {want}",
+                added[i]
             );
-            let mut added = vec![0.0; n];
-            let mut discount = 1.0;
-            let mut nonzero = 0;
-            loop {
-                policy.act(&plain, &mut actions);
-                let a = shaped.step(&actions);
-                let b = plain.step(&actions);
-                assert_eq!(a, b, "{coverage}: shaping changed the environment");
-                for ((sum, r), p) in added.iter_mut().zip(shaped.rewards()).zip(plain.rewards()) {
-                    let f = r - p;
-                    nonzero += usize::from(f.abs() > 1e-9);
-                    *sum += discount * f;
-                }
-                discount *= gamma;
-                if a.done {
-                    break;
-                }
-            }
-            assert!(nonzero > 50, "{coverage}: shaping added {nonzero} terms");
-            for i in 0..n {
-                // `discount` is γ^T now.
-                let want = discount * potential(&shaped, i) - phi_0[i];
-                assert!(
-                    (added[i] - want).abs() < 1e-9 * (1.0 + want.abs()),
-                    "{coverage} seed {seed} agent {i}: Σ γ^t F_t = {} vs {want}",
-                    added[i]
-                );
-            }
         }
     }
 }
