@@ -5,6 +5,7 @@
 
 use crate::action::Action;
 use crate::baselines::Policy;
+use crate::behaviour::{Behaviour, BehaviourTracker};
 use crate::env::{Env, StepInfo};
 use crate::episode_trace::{EpisodeTrace, TraceRecorder};
 use crate::spec::EnvSpec;
@@ -250,6 +251,9 @@ pub struct PolicyEvaluation {
     pub episodes: Vec<EpisodeStats>,
     /// QoS continuity of each episode, parallel to `episodes`.
     pub qos: Vec<QosContinuity>,
+    /// How the UAVs flew in each episode, parallel to `episodes` (empty when read from an
+    /// `eval.json` written before it was recorded).
+    pub behaviour: Vec<Behaviour>,
     /// Mean over episodes of the fleet's mean reward at each step t (the paper's Fig. 4).
     pub reward_by_step: Vec<f64>,
     /// Mean over episodes of C(t) at each step t (steps without sleeping users left out).
@@ -273,6 +277,11 @@ pub struct Summary {
     /// Σ held / Σ checked steps over the episodes ([`QosContinuity`]); NaN when none was
     /// checked (All-Cell-ON, whose cells serve everybody).
     pub qos_held: f64,
+    /// Over every UAV-step of the episodes ([`Behaviour`]).
+    pub hover_fraction: f64,
+    pub mean_speed_mps: f64,
+    /// Over every step of the episodes.
+    pub shared_cell_fraction: f64,
 }
 
 impl PolicyEvaluation {
@@ -280,6 +289,7 @@ impl PolicyEvaluation {
         let col = |f: fn(&EpisodeStats) -> f64| self.episodes.iter().map(f).collect::<Vec<_>>();
         let system: f64 = self.episodes.iter().map(|e| e.system_energy_j).sum();
         let all_on: f64 = self.episodes.iter().map(|e| e.all_on_energy_j).sum();
+        let behaviour = Behaviour::total(&self.behaviour);
         Summary {
             policy: self.policy.clone(),
             episodes: self.episodes.len(),
@@ -293,6 +303,9 @@ impl PolicyEvaluation {
                 checked_steps: self.qos.iter().map(|q| q.checked_steps).sum(),
             }
             .fraction(),
+            hover_fraction: behaviour.hover_fraction(),
+            mean_speed_mps: behaviour.mean_speed_mps(),
+            shared_cell_fraction: behaviour.shared_cell_fraction(),
         }
     }
 }
@@ -310,18 +323,21 @@ pub fn evaluate(
     evaluate_traced(config, &spec, policy, episodes, run_seed, None, on_episode)
 }
 
-/// The evaluation's hooks: per-step sums, QoS continuity, and the trace of one episode.
+/// The evaluation's hooks: per-step sums, QoS continuity, behaviour, and the trace of one
+/// episode.
 struct EvalHooks {
     t: usize,
     reward_sum: Vec<f64>,
     coverage_sum: Vec<(f64, u32)>,
     qos: QosTracker,
+    behaviour: BehaviourTracker,
     recorder: Option<TraceRecorder>,
 }
 
 impl StepHooks for EvalHooks {
     fn before(&mut self, env: &Env) {
         self.qos.before(env);
+        self.behaviour.before(env);
         if let Some(r) = &mut self.recorder {
             r.before(env);
         }
@@ -335,6 +351,7 @@ impl StepHooks for EvalHooks {
         }
         self.t += 1;
         self.qos.after(env);
+        self.behaviour.after(env);
         if let Some(r) = &mut self.recorder {
             r.after(env);
         }
@@ -364,10 +381,12 @@ pub fn evaluate_traced(
         reward_sum: vec![0.0; steps],
         coverage_sum: vec![(0.0, 0u32); steps],
         qos: QosTracker::default(),
+        behaviour: BehaviourTracker::default(),
         recorder: None,
     };
     let mut out = Vec::with_capacity(episodes as usize);
     let mut qos = Vec::with_capacity(episodes as usize);
+    let mut behaviour = Vec::with_capacity(episodes as usize);
     let mut trace = None;
     let name = policy.name().to_string();
     for e in 0..episodes {
@@ -375,6 +394,7 @@ pub fn evaluate_traced(
         let policy_seed = eval_policy_seed(run_seed, u64::from(e));
         hooks.t = 0;
         hooks.qos.reset(env.dims.n_users);
+        hooks.behaviour.reset();
         if trace_episode == Some(e) {
             // The recorder needs the reset episode: reset here, and again in the loop (a
             // reset is a pure function of the seed).
@@ -390,6 +410,7 @@ pub fn evaluate_traced(
         let stats = run_observed(&mut env, policy, episode_seed, policy_seed, &mut hooks);
         out.push(stats);
         qos.push(hooks.qos.counts);
+        behaviour.push(hooks.behaviour.counts);
         if let Some(r) = hooks.recorder.take() {
             trace = Some(r.finish());
         }
@@ -400,6 +421,7 @@ pub fn evaluate_traced(
         policy: name,
         episodes: out,
         qos,
+        behaviour,
         reward_by_step: hooks.reward_sum.iter().map(|r| r / n).collect(),
         coverage_by_step: hooks
             .coverage_sum

@@ -8,6 +8,7 @@
 pub mod action;
 pub mod antenna;
 pub mod baselines;
+pub mod behaviour;
 pub mod cells;
 pub mod channel;
 pub mod energy;

@@ -1,5 +1,7 @@
 //! `uavnes bench ipc --actors 1,2,4 --seconds S`: the transitions path over iceoryx2 vs a
-//! Unix-domain socket with serialisation vs a crossbeam channel vs memcpy, in one run.
+//! Unix-domain socket with serialisation vs a crossbeam channel vs memcpy, in one run;
+//! `uavnes bench soak`: actors join, leave and die under a real training; `uavnes bench
+//! learning`: the learning protocol over seeds.
 
 use super::ConfigArgs;
 use crate::bench_ipc::{self, BenchResult, BenchSpec};
@@ -300,4 +302,73 @@ pub fn table(r: &BenchResult) -> String {
         );
     }
     s
+}
+
+#[derive(Debug, Args)]
+pub struct BenchLearningArgs {
+    /// Training seeds: a range `1-7`, a list `1,3,5`, or both `1-3,9` (a claim needs 7).
+    #[arg(long, default_value = "1-7")]
+    pub seeds: String,
+    /// Actors of each training (processes; threads with --in-process).
+    #[arg(long, default_value_t = 2)]
+    pub actors: u32,
+    /// Actors as threads instead of processes.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Episodes of each training (default: `train.episodes`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: Option<u64>,
+    /// Evaluation episodes of each seed (default: `train.eval_episodes`).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub eval_episodes: Option<u32>,
+    /// Where the runs (`seed-S/`) and the protocol's files go (default:
+    /// runs/learning/<config fingerprint>). Seeds already evaluated there are read, not
+    /// trained again; interrupted ones are resumed.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+pub fn learning(args: &BenchLearningArgs) -> anyhow::Result<()> {
+    use crate::bench_learning::{self, LearningSpec};
+    let config = args.config.load()?;
+    let seeds = bench_learning::parse_seeds(&args.seeds)?;
+    anyhow::ensure!(
+        args.actors >= 1 && (args.in_process || args.actors <= config.ipc.max_actors),
+        "--actors must be in 1..={}",
+        config.ipc.max_actors
+    );
+    let mut train_args = vec!["--actors".to_string(), args.actors.to_string()];
+    if args.in_process {
+        train_args.push("--in-process".into());
+    }
+    if let Some(e) = args.episodes {
+        train_args.extend(["--episodes".into(), e.to_string()]);
+    }
+    if let Some(e) = args.eval_episodes {
+        train_args.extend(["--eval-episodes".into(), e.to_string()]);
+    }
+    if let Some(p) = &args.config.preset {
+        train_args.extend(["--preset".into(), p.clone()]);
+    }
+    if let Some(f) = &args.config.config {
+        // Absolute, so a run resumed from elsewhere finds it too.
+        let f = std::path::absolute(f).with_context(|| format!("--config {}", f.display()))?;
+        train_args.extend(["--config".into(), f.display().to_string()]);
+    }
+    for kv in &args.config.set {
+        train_args.extend(["--set".into(), kv.clone()]);
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/learning/{:016x}", config.fingerprint())));
+    bench_learning::run(&LearningSpec {
+        config,
+        seeds,
+        out,
+        train_args,
+    })?;
+    Ok(())
 }

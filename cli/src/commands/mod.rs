@@ -53,7 +53,7 @@ pub enum Command {
     /// Remove the shared-memory files runs whose processes are dead left behind (never a
     /// live run's); without --run or --all, list them.
     Clean(clean_cmd::CleanArgs),
-    /// Measure the transports.
+    /// Measure the transports, the system under churn, and learning over seeds.
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
@@ -67,6 +67,10 @@ pub enum BenchCommand {
     /// Actors join, leave and are killed for S seconds: learner RSS, fds and shared memory
     /// stay flat, no row is lost (minutes; not in CI).
     Soak(bench_cmd::BenchSoakArgs),
+    /// The learning protocol: train a configuration on seeds 1–7, evaluate each run against
+    /// the baselines on the same episodes, and print mean ± 95 % CI over the seeds (minutes
+    /// per seed).
+    Learning(bench_cmd::BenchLearningArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -140,6 +144,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench {
             what: BenchCommand::Soak(args),
         } => bench_cmd::soak(&args),
+        Command::Bench {
+            what: BenchCommand::Learning(args),
+        } => bench_cmd::learning(&args),
     }
 }
 

@@ -103,6 +103,22 @@ pub fn table(results: &[PolicyEvaluation]) -> String {
             fraction(m.qos_held)
         );
     }
+    let _ = writeln!(
+        s,
+        "{:<10} {:>9} {:>10} {:>12}",
+        "flight", "hover", "speed m/s", "shared cell"
+    );
+    for r in results {
+        let m = r.summary();
+        let _ = writeln!(
+            s,
+            "{:<10} {:>9} {:>10.1} {:>12}",
+            m.policy,
+            fraction(m.hover_fraction),
+            m.mean_speed_mps,
+            fraction(m.shared_cell_fraction)
+        );
+    }
     // Coverage is undefined in an episode where no user ever needed a UAV (its mean and CI
     // are over the others): say so when that happened.
     let run = results.first().map_or(0, |r| r.episodes.len());
@@ -124,7 +140,7 @@ pub fn table(results: &[PolicyEvaluation]) -> String {
 pub fn print_table(results: &[PolicyEvaluation], meta: &ReportMeta) {
     let n = results.first().map_or(0, |r| r.episodes.len());
     println!(
-        "evaluation: {n} episodes per policy, seed {}, config {} (coverage: mean ± 95 % CI; energy per episode; QoS held: steps where no covered user lost service)",
+        "evaluation: {n} episodes per policy, seed {}, config {} (coverage: mean ± 95 % CI; energy per episode; QoS held: steps where no covered user lost service; hover: UAV-steps below 0.5 m/s; shared cell: steps on which two UAVs mostly serve the same cell)",
         meta.seed, meta.config_fingerprint
     );
     print!("{}", table(results));
@@ -159,13 +175,13 @@ pub fn episodes_csv(results: &[PolicyEvaluation]) -> String {
 /// `eval_summary.csv`: the table, one row per policy (NaN where a figure does not apply).
 pub fn summary_csv(results: &[PolicyEvaluation]) -> String {
     let mut csv = String::from(
-        "policy,episodes,coverage_mean,coverage_ci95,reward_per_step,uav_energy_j,system_energy_j,energy_saving,qos_held\n",
+        "policy,episodes,coverage_mean,coverage_ci95,reward_per_step,uav_energy_j,system_energy_j,energy_saving,qos_held,hover_fraction,mean_speed_mps,shared_cell_fraction\n",
     );
     for r in results {
         let m = r.summary();
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
             m.policy,
             m.episodes,
             m.coverage.mean,
@@ -174,7 +190,10 @@ pub fn summary_csv(results: &[PolicyEvaluation]) -> String {
             m.uav_energy_j.mean,
             m.system_energy_j.mean,
             m.energy_saving,
-            m.qos_held
+            m.qos_held,
+            m.hover_fraction,
+            m.mean_speed_mps,
+            m.shared_cell_fraction
         );
     }
     csv

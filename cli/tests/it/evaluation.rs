@@ -173,7 +173,7 @@ fn summary(dir: &Path) -> Vec<(String, Vec<f64>)> {
     let mut lines = text.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "policy,episodes,coverage_mean,coverage_ci95,reward_per_step,uav_energy_j,system_energy_j,energy_saving,qos_held"
+        "policy,episodes,coverage_mean,coverage_ci95,reward_per_step,uav_energy_j,system_energy_j,energy_saving,qos_held,hover_fraction,mean_speed_mps,shared_cell_fraction"
     );
     lines
         .map(|l| {
@@ -192,7 +192,7 @@ fn assert_complete(dir: &Path, stdout: &str) {
     let names: Vec<&str> = rows.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, POLICIES);
     for (name, v) in &rows {
-        assert_eq!(v.len(), 8, "{name}");
+        assert_eq!(v.len(), 11, "{name}");
         assert_eq!(v[0], 3.0, "{name}: episodes");
         for (i, x) in v.iter().enumerate() {
             let not_applicable = *name == "all-on" && matches!(i, 1 | 2 | 7);
@@ -208,6 +208,18 @@ fn assert_complete(dir: &Path, stdout: &str) {
             assert!((0.0..=1.0).contains(&v[7]), "{name}: QoS held {}", v[7]);
             assert!(v[4] > 0.0, "{name}: UAV energy");
         }
+        // How the UAVs flew applies to every policy: fractions, and a speed within v_max.
+        assert!((0.0..=1.0).contains(&v[8]), "{name}: hover {}", v[8]);
+        assert!(
+            (0.0..=20.0 + 1e-6).contains(&v[9]),
+            "{name}: speed {} m/s",
+            v[9]
+        );
+        assert!(
+            (0.0..=1.0).contains(&v[10]),
+            "{name}: shared cell {}",
+            v[10]
+        );
     }
     let header = stdout
         .lines()
@@ -546,4 +558,100 @@ fn the_lab_presets_and_options_need_the_lab() {
         &["config", "show", "--set", "lab.claim=true"],
         "the [lab] options need a uavnes built with the lab",
     );
+}
+
+/// `bench learning` over two seeds: each seed is a real training whose evaluation the table
+/// aggregates (recomputed here from the seeds' own `eval_summary.csv`), and a second run of the
+/// same command reads the seeds instead of training them again.
+#[test]
+fn the_learning_protocol_aggregates_its_seeds_runs_and_reuses_them() {
+    let out = unique_dir("learning").join("protocol");
+    let o = s(&out);
+    let mut args = vec![
+        "bench",
+        "learning",
+        "--seeds",
+        "3-4",
+        "--in-process",
+        "--actors",
+        "1",
+        "--episodes",
+        "6",
+        "--eval-episodes",
+        "2",
+        "--out",
+        &o,
+    ];
+    args.extend_from_slice(TINY);
+    let first = ok(&args);
+    assert!(
+        first.stdout.contains("a learning claim needs at least 7"),
+        "{}",
+        first.stdout
+    );
+    assert_eq!(
+        first.stdout.matches(": trained;").count(),
+        2,
+        "{}",
+        first.stdout
+    );
+    let json = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let learning = json(&out.join("learning.json"));
+    let per_seed: Vec<Vec<(String, Vec<f64>)>> = [3, 4]
+        .iter()
+        .map(|s| summary(&out.join(format!("seed-{s}"))))
+        .collect();
+    let col = |seed: usize, policy: &str, i: usize| {
+        per_seed[seed].iter().find(|(n, _)| n == policy).unwrap().1[i]
+    };
+    let policies = learning["policies"].as_array().unwrap();
+    let names: Vec<&str> = policies
+        .iter()
+        .map(|p| p["policy"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, POLICIES);
+    for p in policies.iter().filter(|p| p["policy"] != "all-on") {
+        let name = p["policy"].as_str().unwrap();
+        // Column 1 of eval_summary.csv is the coverage mean, 3 the reward per step.
+        let mean = (col(0, name, 1) + col(1, name, 1)) / 2.0;
+        let got = p["coverage"]["mean"].as_f64().unwrap();
+        assert!(
+            (got - mean).abs() < 1e-12,
+            "{name}: coverage {got} vs {mean}"
+        );
+        let diff = (col(0, name, 1) - col(0, "knn", 1) + col(1, name, 1) - col(1, "knn", 1)) / 2.0;
+        let got = p["coverage_vs_reference"]["mean"].as_f64().unwrap();
+        assert!((got - diff).abs() < 1e-12, "{name}: vs knn {got} vs {diff}");
+        let reward = (col(0, name, 3) + col(1, name, 3)) / 2.0;
+        let got = p["reward_per_step"]["mean"].as_f64().unwrap();
+        assert!(
+            (got - reward).abs() < 1e-12,
+            "{name}: reward {got} vs {reward}"
+        );
+        assert_eq!(p["coverage"]["n"], 2, "{name}");
+    }
+    check_png(&out.join("learning_curve.png"));
+    assert!(out.join("learning.csv").exists());
+    // Again: both seeds are read, and the table is the same.
+    let second = ok(&args);
+    assert_eq!(
+        second.stdout.matches(": read (already evaluated);").count(),
+        2,
+        "{}",
+        second.stdout
+    );
+    assert_eq!(json(&out.join("learning.json")), learning);
+    // The same directory with another configuration is refused, naming it.
+    let mut other = args.clone();
+    other.extend(["--set", "reward.w_energy=0.5"]);
+    refused(&other, "use another --out");
+    let _ = std::fs::remove_dir_all(out.parent().unwrap());
+}
+
+#[test]
+fn the_learning_protocol_refuses_bad_seeds_in_one_line() {
+    refused(&["bench", "learning", "--seeds", "5-2"], "empty");
+    refused(&["bench", "learning", "--seeds", "1,1"], "twice");
 }

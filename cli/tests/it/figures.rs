@@ -79,6 +79,7 @@ fn results() -> Vec<PolicyEvaluation> {
                     checked_steps: 50,
                 })
                 .collect(),
+            behaviour: Vec::new(),
             reward_by_step: (0..100)
                 .map(|t| reward + 0.3 * (t as f64 / 10.0).sin() / (1.0 + k as f64))
                 .collect(),

@@ -2,6 +2,7 @@
 //! shared conformance vectors, determinism, no allocation in a step, the physics, the reward
 //! and the traffic.
 
+mod behaviour;
 mod calibration;
 mod conformance;
 mod determinism;

@@ -39,7 +39,7 @@ fn the_climb_preset_evaluates_as_before() {
     let (d, coverage) = preset_digest("climb");
     assert_eq!(
         d,
-        7553210269207021853,
+        709873078064617037,
         "climb drifted: {:.4} % coverage",
         100.0 * coverage
     );
@@ -50,7 +50,7 @@ fn the_teacher_preset_evaluates_as_before() {
     let (d, coverage) = preset_digest("teacher");
     assert_eq!(
         d,
-        4112272754374296622,
+        7570391291459917881,
         "teacher drifted: {:.4} % coverage",
         100.0 * coverage
     );

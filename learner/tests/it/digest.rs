@@ -1,7 +1,8 @@
 //! The default run's behaviour, pinned: a short in-process training at seed 3 and its
-//! evaluation against the baselines on 3 episodes give the same digest as the tree before the
-//! redesign (its `eval.json`, compared field for field). A change of any number the run
-//! computes, in the environment, the actors, the learner or the evaluation, fails it.
+//! evaluation against the baselines on 3 episodes give this digest. Its numbers are those of the
+//! tree before the redesign (its `eval.json`, compared field for field), with each episode's
+//! flight figures added. A change of any number the run computes, in the environment, the
+//! actors, the learner or the evaluation, fails it.
 
 use uavnes_learner::extensions::Extensions;
 use uavnes_learner::policy_evaluation::{actors_of, all_policies, digest, evaluate_policies};
@@ -10,7 +11,7 @@ use uavnes_learner::train::in_process::InProcess;
 use uavnes_shared::Config;
 
 /// The digest of the default run (60 episodes, 2 actor threads, seed 3, 3 evaluation episodes).
-const DEFAULT_DIGEST: u64 = 17246469327302076128;
+const DEFAULT_DIGEST: u64 = 6405998372713004793;
 
 #[test]
 fn the_default_run_evaluates_as_before() {

@@ -2,6 +2,7 @@
 
 use super::FigureError;
 use std::path::Path;
+use uavnes_envsim::behaviour::Behaviour;
 use uavnes_envsim::evaluation::{EpisodeStats, PolicyEvaluation, QosContinuity};
 
 /// Reads the `"policies"` of an `eval.json` (as `evaluation_report::write_outputs` writes it;
@@ -66,6 +67,12 @@ fn policy_from_json(p: &serde_json::Value) -> Result<PolicyEvaluation, &'static 
             .as_array()
             .and_then(|qs| qs.iter().map(qos).collect())
             .ok_or("malformed `qos`")?,
+        // Absent from an eval.json written before behaviour was recorded.
+        behaviour: match &p["behaviour"] {
+            serde_json::Value::Null => Vec::new(),
+            b => serde_json::from_value::<Vec<Behaviour>>(b.clone())
+                .map_err(|_| "malformed `behaviour`")?,
+        },
         reward_by_step: nums(&p["reward_by_step"]).ok_or("malformed `reward_by_step`")?,
         coverage_by_step: nums(&p["coverage_by_step"]).ok_or("malformed `coverage_by_step`")?,
         trace: None,

@@ -16,7 +16,7 @@ mod specs;
 
 pub use data::read_evaluation;
 pub use map::map;
-pub use specs::{coverage_by_episode, energy, reward_by_step, training_curve};
+pub use specs::{coverage_by_episode, energy, learning_curves, reward_by_step, training_curve};
 pub use uavnes_learner::train::metrics::{MetricsError, MetricsRow, read_metrics};
 
 /// Width and height of every figure: PNG pixels, SVG user units.

@@ -101,6 +101,89 @@ pub(super) fn moving_average(ys: &[f64], window: usize) -> Vec<f64> {
     out
 }
 
+/// The learning protocol's curves (`uavnes bench learning`): the coverage of the training
+/// episodes of each seed's run (faint: its moving average over max(10, n/50) episodes) and their
+/// mean over the seeds (bold), against environment steps and against training wall time, with
+/// each baseline's evaluated coverage (mean over the seeds) as a level line, all as the
+/// coverage ratio of sleeping-cell users (0–1). `runs` are the
+/// seeds' `metrics.csv` rows, sorted by episode; `steps_per_episode` is T. Writes
+/// `learning_curve.{png,svg}`.
+pub fn learning_curves(
+    runs: &[Vec<MetricsRow>],
+    steps_per_episode: u32,
+    levels: &[(String, f64)],
+    out_dir: &Path,
+) -> Result<Vec<PathBuf>, FigureError> {
+    let shortest = runs.iter().map(Vec::len).min().unwrap_or(0);
+    if shortest == 0 {
+        return Err(FigureError::NoData {
+            figure: "learning_curve",
+        });
+    }
+    let window = (shortest / 50).max(10);
+    let smoothed: Vec<Vec<f64>> = runs
+        .iter()
+        .map(|rows| moving_average(&rows.iter().map(|r| r.coverage).collect::<Vec<_>>(), window))
+        .collect();
+    let colour = policy_colour("maddpg");
+    let env_steps = |r: &MetricsRow| ((r.episode + 1) * u64::from(steps_per_episode)) as f64;
+    let panel = |title: &str, x_label: &str, x: &dyn Fn(&MetricsRow) -> f64, y_label: &str| {
+        let mut series: Vec<Series> = runs
+            .iter()
+            .zip(&smoothed)
+            .map(|(rows, ys)| Series {
+                label: None,
+                colour: colour.mix(0.25),
+                mark: Mark::Line { width: 1, dots: 0 },
+                points: rows.iter().zip(ys).map(|(r, &y)| (x(r), y)).collect(),
+            })
+            .collect();
+        let mean: Vec<(f64, f64)> = (0..shortest)
+            .map(|i| {
+                let n = runs.len() as f64;
+                let xs = runs.iter().map(|rows| x(&rows[i])).sum::<f64>() / n;
+                (xs, smoothed.iter().map(|ys| ys[i]).sum::<f64>() / n)
+            })
+            .collect();
+        let x_end = mean.last().map_or(0.0, |p| p.0);
+        series.push(Series::line(
+            &format!("MADDPG, {} seeds", runs.len()),
+            colour.to_rgba(),
+            3,
+            0,
+            mean,
+        ));
+        for (policy, level) in levels {
+            series.push(Series::line(
+                &display_name(policy),
+                policy_colour(policy).to_rgba(),
+                2,
+                0,
+                vec![(0.0, *level), (x_end, *level)],
+            ));
+        }
+        Panel {
+            series,
+            y_clamp: Some((0.0, 1.0)),
+            ..Panel::new(title, x_label, y_label)
+        }
+    };
+    let y = format!("coverage ({window}-episode average; lines: evaluated)");
+    let by_steps = panel(
+        "Training coverage against environment steps",
+        "environment steps",
+        &env_steps,
+        &y,
+    );
+    let by_time = panel(
+        "Training coverage against wall time",
+        "training wall time (s)",
+        &|r| r.wall_s,
+        &y,
+    );
+    save(&[by_steps, by_time], out_dir, "learning_curve")
+}
+
 /// The paper's Fig. 4: the reward at each time step of an evaluation episode, averaged over
 /// the test episodes, one line per policy. Writes `reward_by_step.{png,svg}`.
 pub fn reward_by_step(
