@@ -375,9 +375,10 @@ pub fn run(spec: &LearningSpec) -> anyhow::Result<Vec<SeedResult>> {
         };
         let r = read_seed(&dir, seed)?;
         let cov = |p: &str| r.summary(p).map_or(f64::NAN, |s| 100.0 * s.coverage.mean);
+        let trained = r.summaries.first().map_or("?", |s| s.policy.as_str());
         println!(
-            "seed {seed}: {what}; maddpg {:.1} %, knn {:.1} %, {} episodes in {:.0} s ({:.0} s so far)",
-            cov("maddpg"),
+            "seed {seed}: {what}; {trained} {:.1} %, knn {:.1} %, {} episodes in {:.0} s ({:.0} s so far)",
+            cov(trained),
             cov(REFERENCE),
             r.episodes,
             r.train_s,
@@ -435,12 +436,16 @@ fn write_outputs(
     let path = out.join("learning.csv");
     write_atomic(&path, csv.as_bytes())?;
     let runs: Vec<Vec<MetricsRow>> = seeds.iter().map(|r| r.metrics.clone()).collect();
+    // The first policy of each table is the trained one; the others are levels.
+    let trained = rows.first().map_or("maddpg", |r| r.policy.as_str());
     let levels: Vec<(String, f64)> = rows
         .iter()
-        .filter(|r| r.policy != "maddpg" && !r.coverage.mean.is_nan())
+        .skip(1)
+        .filter(|r| !r.coverage.mean.is_nan())
         .map(|r| (r.policy.clone(), r.coverage.mean))
         .collect();
-    let figures = figures::learning_curves(&runs, spec.config.episode.steps, &levels, out)?;
+    let figures =
+        figures::learning_curves(&runs, trained, spec.config.episode.steps, &levels, out)?;
     println!("wrote {0}/learning.json, {0}/learning.csv", out.display());
     crate::report::print_figures(&figures);
     Ok(())

@@ -24,7 +24,36 @@ pub struct LabConfig {
     pub shaping_margin: f64,
     /// Critics read the afterstate ([`crate::afterstate::Afterstate`]).
     pub critic_afterstate: bool,
+    /// The learner: `maddpg` (the core's) or `option_dqn` ([`crate::option_dqn`]).
+    pub algo: String,
+    pub option_dqn: OptionDqnConfig,
 }
+
+/// The hyperparameters of [`crate::option_dqn`], each with its symbol and meaning in
+/// `defaults.toml`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptionDqnConfig {
+    pub gamma: f64,
+    pub hidden: Vec<usize>,
+    pub lr: f64,
+    pub batch_size: usize,
+    pub buffer: usize,
+    pub learning_starts: usize,
+    pub updates_per_decision: f64,
+    pub tau: f64,
+    pub eps_start: f64,
+    pub eps_end: f64,
+    pub eps_fraction: f64,
+    pub max_option_steps: u32,
+    pub stay_steps: u32,
+    pub power_fraction: f64,
+    pub envs: usize,
+    pub grad_clip: f64,
+}
+
+/// The learners `lab.algo` names.
+pub const ALGOS: [&str; 2] = ["maddpg", "option_dqn"];
 
 /// `defaults.toml`: the lab's table with every option at its default.
 pub const DEFAULTS: &str = include_str!("defaults.toml");
@@ -119,6 +148,71 @@ pub fn validate(c: &Config) -> Vec<FieldError> {
                 inconsistent("needs offsets linear in the move: set lab.offset_scale_m = 0"),
             );
         }
+    }
+    if !ALGOS.contains(&lab.algo.as_str()) {
+        push(
+            "algo",
+            inconsistent(&format!(
+                "unknown learner `{}` (known: {})",
+                lab.algo,
+                ALGOS.join(", ")
+            )),
+        );
+    }
+    let o = &lab.option_dqn;
+    let unit = |x: f64| (0.0..=1.0).contains(&x);
+    for (field, ok, value) in [
+        ("gamma", unit(o.gamma) && o.gamma < 1.0, o.gamma),
+        ("lr", o.lr.is_finite() && o.lr > 0.0 && o.lr < 1.0, o.lr),
+        ("tau", unit(o.tau) && o.tau > 0.0, o.tau),
+        ("eps_start", unit(o.eps_start), o.eps_start),
+        ("eps_end", unit(o.eps_end), o.eps_end),
+        ("eps_fraction", unit(o.eps_fraction), o.eps_fraction),
+        ("power_fraction", unit(o.power_fraction), o.power_fraction),
+        (
+            "updates_per_decision",
+            o.updates_per_decision.is_finite() && (0.0..=64.0).contains(&o.updates_per_decision),
+            o.updates_per_decision,
+        ),
+        (
+            "grad_clip",
+            o.grad_clip.is_finite() && o.grad_clip > 0.0,
+            o.grad_clip,
+        ),
+    ] {
+        if !ok {
+            push(
+                &format!("option_dqn.{field}"),
+                inconsistent(&format!("{value} is out of its range (defaults.toml)")),
+            );
+        }
+    }
+    for (field, value, min, max) in [
+        ("batch_size", o.batch_size, 1, 65_536),
+        ("buffer", o.buffer, 1, 10_000_000),
+        ("learning_starts", o.learning_starts, 1, 10_000_000),
+        ("max_option_steps", o.max_option_steps as usize, 1, 10_000),
+        ("stay_steps", o.stay_steps as usize, 1, 10_000),
+        ("envs", o.envs, 1, 1024),
+    ] {
+        if !(min..=max).contains(&value) {
+            push(
+                &format!("option_dqn.{field}"),
+                inconsistent(&format!("{value} is outside {min}..={max}")),
+            );
+        }
+    }
+    if o.batch_size > o.buffer {
+        push(
+            "option_dqn.batch_size",
+            inconsistent("exceeds lab.option_dqn.buffer"),
+        );
+    }
+    if o.hidden.is_empty() || o.hidden.iter().any(|&h| h == 0 || h > 4096) {
+        push(
+            "option_dqn.hidden",
+            inconsistent("needs one or more widths in 1..=4096"),
+        );
     }
     if lab.climb && !lab.claim {
         push(

@@ -7,6 +7,8 @@
 //! - a reward term ([`shaping::Shaping`]);
 //! - a critic input ([`afterstate::AfterstateInput`]);
 //! - an actor-loss term ([`teacher::TeacherTerm`]);
+//! - a learner of its own ([`option_dqn`]: target choice with temporal abstraction), selected
+//!   by `lab.algo`;
 //! - its own config table `[lab]` and the presets `teacher` and `climb` ([`config`]).
 //!
 //! The `uavnes` binary links it with its `lab` feature; [`EXTENSIONS`] is what it passes on.
@@ -18,6 +20,7 @@ pub mod afterstate;
 pub mod claim;
 pub mod climb;
 pub mod config;
+pub mod option_dqn;
 pub mod shaping;
 pub mod teacher;
 
@@ -32,7 +35,7 @@ use uavnes_envsim::EnvSpec;
 use uavnes_envsim::layout::Layout;
 use uavnes_envsim::observation::{OffsetCode, UserSlots};
 use uavnes_learner::actor_loss::ActorLossTerm;
-use uavnes_learner::extensions::{Extensions, LearnerParts, paper_parts};
+use uavnes_learner::extensions::{Algo, Extensions, LearnerParts, paper_parts};
 use uavnes_shared::{Config, RowLayout};
 
 /// The lab's seams, for the binary's `lab` feature.
@@ -40,7 +43,29 @@ pub const EXTENSIONS: Extensions = Extensions {
     config: Some(&config::CONFIG),
     env: env_spec,
     learner: learner_parts,
+    algo,
 };
+
+/// The learner `lab.algo` selects, when it is not MADDPG.
+pub fn algo(c: &Config) -> Option<Algo> {
+    match LabConfig::of(c).algo.as_str() {
+        option_dqn::NAME => Some(Algo {
+            name: option_dqn::NAME,
+            train: |run| {
+                let trained = option_dqn::train(
+                    run.config,
+                    run.env,
+                    run.seed,
+                    run.episodes,
+                    run.metrics_csv,
+                    &mut *run.progress,
+                )?;
+                Ok(Box::new(trained.policy))
+            },
+        }),
+        _ => None,
+    }
+}
 
 /// How the lab's o_i writes offsets: the paper's, or Δ/(‖Δ‖ + d₀).
 pub fn offset_code(c: &Config, lab: &LabConfig) -> OffsetCode {

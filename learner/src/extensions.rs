@@ -1,12 +1,14 @@
 //! What a run is built from beyond its config: the environment's spec (o_i's layout, reward
-//! terms), the critics' input and the actor-loss terms. The product's choices are
-//! [`Extensions::CORE`]: the paper's o_i, its reward, critics of `maddpg.critic_input`, no extra
-//! loss. The lab supplies its own (`uavnes_lab::EXTENSIONS`), which the binary links only with
+//! terms), the critics' input and the actor-loss terms, and the learner itself when it is not
+//! MADDPG. The product's choices are [`Extensions::CORE`]: the paper's o_i, its reward, MADDPG
+//! with critics of `maddpg.critic_input`, no extra loss. The lab supplies its own (`uavnes_lab::EXTENSIONS`), which the binary links only with
 //! its `lab` feature.
 
 use crate::actor_loss::ActorLossTerm;
 use crate::critic_input::{CriticInput, Plain};
-use uavnes_envsim::EnvSpec;
+use crate::train::metrics::Totals;
+use std::path::Path;
+use uavnes_envsim::{EnvSpec, Policy};
 use uavnes_shared::config::{ConfigBuilder, ConfigExtension};
 use uavnes_shared::{Config, Dims, RowLayout};
 
@@ -25,6 +27,28 @@ pub struct Extensions {
     pub env: fn(&Config) -> EnvSpec,
     /// The critic input and extra actor-loss terms of a config, given its rows' layout.
     pub learner: fn(&Config, &RowLayout, &EnvSpec) -> LearnerParts,
+    /// The learner a config selects when it is not MADDPG.
+    pub algo: fn(&Config) -> Option<Algo>,
+}
+
+/// A learner other than MADDPG (the lab's): it trains in this process, logs `metrics.csv` as
+/// every run does, and hands back the policy to evaluate beside the baselines.
+#[derive(Debug, Clone, Copy)]
+pub struct Algo {
+    /// The policy's name in the evaluation table.
+    pub name: &'static str,
+    pub train: fn(&mut AlgoRun<'_>) -> std::io::Result<Box<dyn Policy>>,
+}
+
+/// What an [`Algo`] trains with.
+pub struct AlgoRun<'a> {
+    pub config: &'a Config,
+    pub env: &'a EnvSpec,
+    pub seed: u64,
+    pub episodes: u64,
+    pub metrics_csv: &'a Path,
+    /// Called after each finished episode with the episodes so far and the running totals.
+    pub progress: &'a mut dyn FnMut(u64, &Totals),
 }
 
 impl Extensions {
@@ -33,6 +57,7 @@ impl Extensions {
         config: None,
         env: EnvSpec::paper,
         learner: paper_parts,
+        algo: maddpg_only,
     };
 
     /// A config builder that knows the extension's table and presets.
@@ -49,6 +74,11 @@ impl Extensions {
             env,
         }
     }
+}
+
+/// The core trains MADDPG only.
+pub fn maddpg_only(_: &Config) -> Option<Algo> {
+    None
 }
 
 /// The critics of `maddpg.critic_input` and the paper's actor loss.

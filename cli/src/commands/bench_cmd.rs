@@ -318,6 +318,9 @@ pub struct BenchLearningArgs {
     /// Episodes of each training (default: `train.episodes`).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
+    /// The learner, as `train --algo`.
+    #[arg(long, default_value = "maddpg", value_name = "NAME")]
+    pub algo: String,
     /// Evaluation episodes of each seed (default: `train.eval_episodes`).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub eval_episodes: Option<u32>,
@@ -332,7 +335,8 @@ pub struct BenchLearningArgs {
 
 pub fn learning(args: &BenchLearningArgs) -> anyhow::Result<()> {
     use crate::bench_learning::{self, LearningSpec};
-    let config = args.config.load()?;
+    let flags = args.config.with_algo(&args.algo);
+    let config = flags.load()?;
     let seeds = bench_learning::parse_seeds(&args.seeds)?;
     anyhow::ensure!(
         args.actors >= 1 && (args.in_process || args.actors <= config.ipc.max_actors),
@@ -349,15 +353,15 @@ pub fn learning(args: &BenchLearningArgs) -> anyhow::Result<()> {
     if let Some(e) = args.eval_episodes {
         train_args.extend(["--eval-episodes".into(), e.to_string()]);
     }
-    if let Some(p) = &args.config.preset {
+    if let Some(p) = &flags.preset {
         train_args.extend(["--preset".into(), p.clone()]);
     }
-    if let Some(f) = &args.config.config {
+    if let Some(f) = &flags.config {
         // Absolute, so a run resumed from elsewhere finds it too.
         let f = std::path::absolute(f).with_context(|| format!("--config {}", f.display()))?;
         train_args.extend(["--config".into(), f.display().to_string()]);
     }
-    for kv in &args.config.set {
+    for kv in &flags.set {
         train_args.extend(["--set".into(), kv.clone()]);
     }
     let out = args

@@ -111,6 +111,16 @@ pub fn extensions() -> Extensions {
 }
 
 impl ConfigArgs {
+    /// These flags with the learner `algo` chosen: `maddpg` (the core's) changes nothing;
+    /// another name is the lab's `lab.algo` (a build without the lab refuses it).
+    pub fn with_algo(&self, algo: &str) -> ConfigArgs {
+        let mut c = self.clone();
+        if algo != "maddpg" {
+            c.set.push(format!("lab.algo={algo}"));
+        }
+        c
+    }
+
     pub fn load(&self) -> anyhow::Result<Config> {
         let mut b = extensions().config_builder();
         if let Some(name) = &self.preset {

@@ -45,6 +45,10 @@ pub struct TrainArgs {
     /// Evaluation episodes at the end (0: none).
     #[arg(long)]
     pub eval_episodes: Option<u32>,
+    /// The learner: `maddpg` (the product), or with the lab built in `option_dqn` (the same
+    /// as `--set lab.algo=NAME`).
+    #[arg(long, default_value = "maddpg", value_name = "NAME")]
+    pub algo: String,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -62,14 +66,15 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             anyhow::ensure!(
                 args.config.config.is_none()
                     && args.config.set.is_empty()
-                    && args.config.preset.is_none(),
-                "--resume uses the run's own config; --config / --set / --preset are not allowed with it"
+                    && args.config.preset.is_none()
+                    && args.algo == "maddpg",
+                "--resume uses the run's own config; --config / --set / --preset / --algo are not allowed with it"
             );
             let (state, c) = checkpoint::read_run(dir, &ext)?;
             (c, dir.clone(), state.run_seed, true)
         }
         None => {
-            let c = args.config.load()?;
+            let c = args.config.with_algo(&args.algo).load()?;
             let dir = args.out.clone().unwrap_or_else(default_run_dir);
             anyhow::ensure!(
                 !dir.join(checkpoint::STATE_FILE).exists(),
@@ -80,6 +85,9 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             (c, dir, args.seed, false)
         }
     };
+    if let Some(algo) = (ext.algo)(&config) {
+        return train_algo(args, &config, &ext, algo, &run_dir, seed);
+    }
     anyhow::ensure!(
         args.in_process || args.actors <= config.ipc.max_actors,
         "--actors {} exceeds ipc.max_actors = {}",
@@ -160,6 +168,60 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         )
         .context("training-curve figure")?;
         crate::report::print_figures(&figures);
+    }
+    Ok(())
+}
+
+/// A learner other than MADDPG (`lab.algo`): trained in this process, then evaluated with the
+/// baselines as MADDPG is. It keeps no checkpoint, so it cannot be resumed or re-evaluated
+/// with `eval --checkpoint`.
+fn train_algo(
+    args: &TrainArgs,
+    config: &Config,
+    ext: &uavnes_learner::extensions::Extensions,
+    algo: uavnes_learner::extensions::Algo,
+    run_dir: &Path,
+    seed: u64,
+) -> anyhow::Result<()> {
+    let spec = ext.spec(config);
+    let episodes = args.episodes.unwrap_or(config.train.episodes);
+    std::fs::create_dir_all(run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    write_atomic(&run_dir.join("config.toml"), config.to_toml().as_bytes())?;
+    println!(
+        "training {} for {episodes} episodes in this process (--actors does not apply), seed {seed}, into {}",
+        algo.name,
+        run_dir.display()
+    );
+    let t0 = Instant::now();
+    let mut last = Instant::now();
+    let mut progress = |done: u64, t: &Totals| {
+        if last.elapsed() >= PLAIN_PROGRESS_EVERY || done == episodes {
+            last = Instant::now();
+            println!(
+                "episode {done}/{episodes}, {:.0} s: cov {:.1}% r/step {:.3}",
+                t0.elapsed().as_secs_f64(),
+                100.0 * t.coverage_ema,
+                t.reward_ema
+            );
+        }
+    };
+    let metrics = run_dir.join("metrics.csv");
+    let mut policy = (algo.train)(&mut uavnes_learner::extensions::AlgoRun {
+        config,
+        env: &spec.env,
+        seed,
+        episodes,
+        metrics_csv: &metrics,
+        progress: &mut progress,
+    })
+    .with_context(|| format!("training {}", algo.name))?;
+    println!(
+        "trained {episodes} episodes in {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    let n = args.eval_episodes.unwrap_or(config.train.eval_episodes);
+    if n > 0 {
+        crate::report::evaluate_policy_run(config, &spec.env, policy.as_mut(), n, seed, run_dir)?;
     }
     Ok(())
 }

@@ -8,10 +8,12 @@ pub mod figures;
 use figures::FigureError;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use uavnes_envsim::EnvSpec;
+use uavnes_envsim::baselines::BASELINES;
 use uavnes_envsim::episode_trace::EpisodeTrace;
+use uavnes_envsim::evaluation::evaluate_traced;
 use uavnes_envsim::evaluation::{MeanCi, PolicyEvaluation};
-use uavnes_learner::policy_evaluation::{all_policies, evaluate_policies};
+use uavnes_envsim::{EnvSpec, Policy};
+use uavnes_learner::policy_evaluation::{MAP_EPISODE, all_policies, evaluate_policies};
 use uavnes_learner::train::checkpoint::TrainedActors;
 use uavnes_shared::Config;
 use uavnes_shared::durable::write_atomic;
@@ -342,9 +344,51 @@ pub fn evaluate_run(
         seed,
         |_, _| {},
     )?;
+    report_run(config, &results, seed, run_dir)
+}
+
+/// The end of a `train` whose learner is not MADDPG (`lab.algo`): its `policy`, then every
+/// baseline, on the same episodes, reported as [`evaluate_run`] does.
+pub fn evaluate_policy_run(
+    config: &Config,
+    env: &EnvSpec,
+    policy: &mut dyn Policy,
+    episodes: u32,
+    seed: u64,
+    run_dir: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let mut results = vec![evaluate_traced(
+        config,
+        env,
+        policy,
+        episodes,
+        seed,
+        Some(MAP_EPISODE),
+        |_| {},
+    )];
+    let baselines: Vec<String> = BASELINES.iter().map(|b| b.to_string()).collect();
+    results.extend(evaluate_policies(
+        config,
+        env,
+        &baselines,
+        None,
+        episodes,
+        seed,
+        |_, _| {},
+    )?);
+    report_run(config, &results, seed, run_dir)
+}
+
+/// Prints the table, writes the CSV/JSON and figures into `run_dir` and prints their paths.
+fn report_run(
+    config: &Config,
+    results: &[PolicyEvaluation],
+    seed: u64,
+    run_dir: &Path,
+) -> anyhow::Result<Vec<PathBuf>> {
     let meta = ReportMeta::of(config, seed);
-    print_table(&results, &meta);
-    let figures = write_outputs(run_dir, &results, &meta)?;
+    print_table(results, &meta);
+    let figures = write_outputs(run_dir, results, &meta)?;
     println!(
         "wrote {dir}/eval.csv, {dir}/eval_summary.csv, {dir}/eval.json, {dir}/map.json",
         dir = run_dir.display()

@@ -251,6 +251,15 @@ fn bad_overrides_and_flags_are_one_line() {
             "{args:?}: {l}"
         );
     }
+    // A learner of the lab, asked of a build without it, names the feature that has it.
+    #[cfg(not(feature = "lab"))]
+    {
+        let out = unique("algo");
+        let o = out.display().to_string();
+        let l = refused(&["train", "--algo", "option_dqn", "--out", &o]);
+        assert!(l.contains("--features lab"), "{l}");
+        assert!(!out.exists());
+    }
     // --actors over ipc.max_actors is refused before the run directory is created.
     let out = unique("actors");
     let o = out.display().to_string();

@@ -60,6 +60,22 @@ fn every_invalid_lab_option_is_refused_by_name() {
         ]),
         ["lab.climb"]
     );
+    // The learner and its settings.
+    assert_eq!(invalid_fields(&["lab.algo=\"dqn\""]), ["lab.algo"]);
+    assert_eq!(
+        invalid_fields(&[
+            "lab.option_dqn.gamma=1",
+            "lab.option_dqn.max_option_steps=0",
+            "lab.option_dqn.hidden=[]",
+            "lab.option_dqn.eps_end=2",
+        ]),
+        [
+            "lab.option_dqn.gamma",
+            "lab.option_dqn.eps_end",
+            "lab.option_dqn.max_option_steps",
+            "lab.option_dqn.hidden"
+        ]
+    );
     let climb = uavnes_lab::config_builder()
         .set("lab.claim=true")
         .set("lab.climb=true")

@@ -10,5 +10,6 @@ mod config;
 mod learner_parts;
 mod no_alloc;
 mod offset_code;
+mod option_dqn;
 mod presets;
 mod shaping;

@@ -101,7 +101,7 @@ pub(super) fn moving_average(ys: &[f64], window: usize) -> Vec<f64> {
     out
 }
 
-/// The learning protocol's curves (`uavnes bench learning`): the coverage of the training
+/// The learning protocol's curves (`uavnes bench learning`) of the `trained` policy: the coverage of the training
 /// episodes of each seed's run (faint: its moving average over max(10, n/50) episodes) and their
 /// mean over the seeds (bold), against environment steps and against training wall time, with
 /// each baseline's evaluated coverage (mean over the seeds) as a level line, all as the
@@ -110,6 +110,7 @@ pub(super) fn moving_average(ys: &[f64], window: usize) -> Vec<f64> {
 /// `learning_curve.{png,svg}`.
 pub fn learning_curves(
     runs: &[Vec<MetricsRow>],
+    trained: &str,
     steps_per_episode: u32,
     levels: &[(String, f64)],
     out_dir: &Path,
@@ -125,7 +126,7 @@ pub fn learning_curves(
         .iter()
         .map(|rows| moving_average(&rows.iter().map(|r| r.coverage).collect::<Vec<_>>(), window))
         .collect();
-    let colour = policy_colour("maddpg");
+    let colour = policy_colour(trained);
     let env_steps = |r: &MetricsRow| ((r.episode + 1) * u64::from(steps_per_episode)) as f64;
     let panel = |title: &str, x_label: &str, x: &dyn Fn(&MetricsRow) -> f64, y_label: &str| {
         let mut series: Vec<Series> = runs
@@ -147,7 +148,7 @@ pub fn learning_curves(
             .collect();
         let x_end = mean.last().map_or(0.0, |p| p.0);
         series.push(Series::line(
-            &format!("MADDPG, {} seeds", runs.len()),
+            &format!("{}, {} seeds", display_name(trained), runs.len()),
             colour.to_rgba(),
             3,
             0,

@@ -1,0 +1,559 @@
+//! Target choice with temporal abstraction, learned by independent SMDP double DQN
+//! (`lab.algo = "option_dqn"`; docs/experiments.md, "A learned policy of the paper's o_i").
+//!
+//! Each UAV chooses, from its own o_i (the paper's, eq. 24), one of K + 2 targets: the centre of
+//! one of the K cells (constants of the layout, so the choice adds nothing to what o_i carries),
+//! the centroid of the sleeping-cell users o_i shows, or where it is (stay). A fixed controller
+//! flies there at up to v_max at a fixed power and stops. A flight lasts until the UAV arrives
+//! or `max_option_steps` pass, a stay `stay_steps`; so a transit is one decision, and its credit
+//! does not have to cross 20–40 steps of bootstraps. The option's return is its discounted
+//! eq.-27 reward R = Σ_{j<τ} γ^j r_i(t + j), its target y = R + γ^τ Q'(o', argmax_a Q(o', a))
+//! (double DQN), with a Huber loss. The UAVs are alike and share one Q-network; each learns from
+//! its own reward, as the paper's agents do.
+//!
+//! Read top to bottom: the targets, the controller, the policy (what evaluation runs), the
+//! replay, the update, the training loop.
+
+use crate::config::{LabConfig, OptionDqnConfig};
+use rand::{Rng, SeedableRng};
+use std::io;
+use std::path::Path;
+use std::time::Instant;
+use uavnes_actor::rollout::train_episode_seed;
+use uavnes_envsim::evaluation::EpisodeAccumulator;
+use uavnes_envsim::layout::{Layout, Xy};
+use uavnes_envsim::{Action, Env, EnvSpec, Policy};
+use uavnes_learner::maddpg::UpdateStats;
+use uavnes_learner::optim::{Adam, clip_grad_norm};
+use uavnes_learner::train::metrics::{MetricsWriter, Totals};
+use uavnes_shared::Config;
+use uavnes_shared::nn::{Cache, Head, Mlp, MlpShape, Scratch, polyak};
+use uavnes_shared::streams::{Stream, StreamRng, rng};
+
+/// The name the evaluation table gives the trained policy.
+pub const NAME: &str = "option_dqn";
+
+// -------------------------------------------------------------------------------------------
+// Targets and controller
+
+/// What a UAV can choose: K cell centres, then the observed users' centroid, then stay.
+#[derive(Debug, Clone)]
+pub struct Targets {
+    centres_xy_m: Vec<Xy>,
+    nearest_users: usize,
+    radius_m: f64,
+}
+
+impl Targets {
+    pub fn new(c: &Config) -> Targets {
+        let layout = Layout::new(&c.layout);
+        Targets {
+            centres_xy_m: (0..layout.n_cells())
+                .map(|k| cell_centre_xy_m(&layout, c.layout.isd_m, k))
+                .collect(),
+            nearest_users: c.observation.nearest_users as usize,
+            radius_m: c.observation.radius_m,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.centres_xy_m.len() + 2
+    }
+
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    fn centroid(&self) -> usize {
+        self.centres_xy_m.len()
+    }
+
+    fn stay(&self) -> usize {
+        self.centres_xy_m.len() + 1
+    }
+
+    /// Where choice `a` sends UAV `i` of `env` now.
+    pub fn target_xy_m(&self, env: &Env, i: usize, a: usize) -> Xy {
+        let q = env.uav_xy_m()[i];
+        if a < self.centres_xy_m.len() {
+            return self.centres_xy_m[a];
+        }
+        if a == self.centroid() {
+            let view = env.view();
+            let (near, n) = view.nearest_users(q, self.nearest_users, self.radius_m);
+            if n > 0 {
+                let mut sum = [0.0, 0.0];
+                for &(_, j) in &near[..n] {
+                    sum[0] += env.users_xy_m()[j][0];
+                    sum[1] += env.users_xy_m()[j][1];
+                }
+                return [sum[0] / n as f64, sum[1] / n as f64];
+            }
+        }
+        q
+    }
+}
+
+/// A sector's centre: its site moved a third of the inter-site distance along the boresight.
+pub fn cell_centre_xy_m(layout: &Layout, isd_m: f64, cell: usize) -> Xy {
+    let c = &layout.cells[cell];
+    let site = layout.sites_xy_m[c.site];
+    let b = c.boresight_deg.to_radians();
+    layout.area.clamp([
+        site[0] + isd_m / 3.0 * b.cos(),
+        site[1] + isd_m / 3.0 * b.sin(),
+    ])
+}
+
+/// One UAV's decision under way.
+#[derive(Debug, Clone, Copy)]
+struct Flight {
+    choice: usize,
+    target_xy_m: Xy,
+    steps: u32,
+    /// Steps after which the decision ends even short of its target.
+    limit: u32,
+}
+
+/// How the controller flies UAV `i` to its target: straight, at up to v_max, at a fixed power.
+fn controller(env: &Env, i: usize, f: &Flight, power_w: f64) -> Action {
+    let q = env.uav_xy_m()[i];
+    let dt = env.dt_s();
+    let t = f.target_xy_m;
+    Action {
+        v_mps: env
+            .limits
+            .clip_velocity([(t[0] - q[0]) / dt, (t[1] - q[1]) / dt]),
+        power_w,
+    }
+}
+
+/// Whether a decision ends after its latest step: the UAV is at its target (a flight), or the
+/// decision's steps are up.
+fn ended(env: &Env, i: usize, f: &Flight, stay: usize) -> bool {
+    let q = env.uav_xy_m()[i];
+    let arrived =
+        f.choice != stay && (q[0] - f.target_xy_m[0]).hypot(q[1] - f.target_xy_m[1]) < 1e-6;
+    arrived || f.steps >= f.limit
+}
+
+// -------------------------------------------------------------------------------------------
+// The policy
+
+/// The trained choice and its controller, as evaluation and training run it.
+pub struct OptionPolicy {
+    pub q: Mlp,
+    targets: Targets,
+    power_w: f64,
+    max_option_steps: u32,
+    stay_steps: u32,
+    /// ε of ε-greedy (0 in evaluation).
+    pub epsilon: f64,
+    rng: StreamRng,
+    flights: Vec<Option<Flight>>,
+    obs: Vec<f32>,
+    q_values: Vec<f32>,
+    scratch: Scratch,
+}
+
+impl OptionPolicy {
+    pub fn new(c: &Config, o: &OptionDqnConfig, q: Mlp) -> OptionPolicy {
+        let targets = Targets::new(c);
+        let scratch = Scratch::new(q.shape());
+        OptionPolicy {
+            q_values: vec![0.0; targets.len()],
+            targets,
+            power_w: o.power_fraction * c.uav.p_max_w,
+            max_option_steps: o.max_option_steps,
+            stay_steps: o.stay_steps,
+            epsilon: 0.0,
+            rng: StreamRng::seed_from_u64(0),
+            flights: Vec::new(),
+            obs: Vec::new(),
+            scratch,
+            q,
+        }
+    }
+
+    /// ε-greedy over Q(o_i, ·): a new decision for UAV `i`, whose o_i is `self.obs`.
+    fn choose(&mut self) -> usize {
+        if self.epsilon > 0.0 && self.rng.random::<f64>() < self.epsilon {
+            return self.rng.random_range(0..self.targets.len());
+        }
+        self.q
+            .forward_one(&self.obs, &mut self.scratch, &mut self.q_values);
+        argmax(&self.q_values)
+    }
+
+    /// Starts decision `choice` for UAV `i`.
+    fn start(&mut self, env: &Env, i: usize, choice: usize) {
+        let limit = if choice == self.targets.stay() {
+            self.stay_steps
+        } else {
+            self.max_option_steps
+        };
+        self.flights[i] = Some(Flight {
+            choice,
+            target_xy_m: self.targets.target_xy_m(env, i, choice),
+            steps: 0,
+            limit,
+        });
+    }
+
+    /// The fleet's actions; for each UAV whose decision ended (or that has none yet) a new one
+    /// is taken from its o_i, after `decided(i, previous choice, o_i)` is told.
+    pub fn act_with(
+        &mut self,
+        env: &Env,
+        actions: &mut [Action],
+        mut decided: impl FnMut(usize, Option<usize>, &[f32]),
+    ) {
+        let stay = self.targets.stay();
+        for i in 0..actions.len() {
+            let previous = self.flights[i];
+            if previous.is_none_or(|f| ended(env, i, &f, stay)) {
+                env.observation(i, &mut self.obs);
+                decided(i, previous.map(|f| f.choice), &self.obs);
+                let choice = self.choose();
+                self.start(env, i, choice);
+            }
+            let f = self.flights[i].as_mut().expect("just started");
+            actions[i] = controller(env, i, f, self.power_w);
+            f.steps += 1;
+        }
+    }
+
+    /// The choice of UAV `i`'s decision under way.
+    pub fn choice(&self, i: usize) -> Option<usize> {
+        self.flights.get(i).copied().flatten().map(|f| f.choice)
+    }
+}
+
+fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (k, &x) in v.iter().enumerate() {
+        if x > v[best] {
+            best = k;
+        }
+    }
+    best
+}
+
+impl Policy for OptionPolicy {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn reset(&mut self, env: &Env, seed: u64) {
+        self.rng = StreamRng::seed_from_u64(seed);
+        self.flights.clear();
+        self.flights.resize(env.dims.n_uavs, None);
+        self.obs.resize(env.dims.obs, 0.0);
+    }
+
+    fn act(&mut self, env: &Env, actions: &mut [Action]) {
+        self.act_with(env, actions, |_, _, _| {});
+    }
+}
+
+// -------------------------------------------------------------------------------------------
+// Replay and update
+
+/// A decision under way, as its replay row will hold it: o_i at its start, and its discounted
+/// return R = Σ_{j<τ} γ^j r(t + j) and γ^τ after the τ steps so far.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptionReturn {
+    pub start_obs: Vec<f32>,
+    pub ret: f64,
+    pub discount: f64,
+}
+
+impl OptionReturn {
+    pub fn new(obs_dim: usize) -> OptionReturn {
+        OptionReturn {
+            start_obs: vec![0.0; obs_dim],
+            ret: 0.0,
+            discount: 1.0,
+        }
+    }
+
+    /// A new decision from `o_i`.
+    pub fn start(&mut self, o_i: &[f32]) {
+        self.start_obs.copy_from_slice(o_i);
+        self.ret = 0.0;
+        self.discount = 1.0;
+    }
+
+    /// One step's reward `r` under discount `gamma`.
+    pub fn add(&mut self, r: f64, gamma: f64) {
+        self.ret += self.discount * r;
+        self.discount *= gamma;
+    }
+}
+
+/// Decisions, uniformly sampled: (o_i at the start, choice, R, γ^τ, o_i at the end).
+struct Replay {
+    obs_dim: usize,
+    capacity: usize,
+    len: usize,
+    next: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    choice: Vec<usize>,
+    ret: Vec<f32>,
+    discount: Vec<f32>,
+}
+
+impl Replay {
+    fn new(capacity: usize, obs_dim: usize) -> Replay {
+        Replay {
+            obs_dim,
+            capacity,
+            len: 0,
+            next: 0,
+            obs: vec![0.0; capacity * obs_dim],
+            next_obs: vec![0.0; capacity * obs_dim],
+            choice: vec![0; capacity],
+            ret: vec![0.0; capacity],
+            discount: vec![0.0; capacity],
+        }
+    }
+
+    fn push(&mut self, decision: &OptionReturn, choice: usize, next_obs: &[f32]) {
+        let (k, d) = (self.next, self.obs_dim);
+        self.obs[k * d..(k + 1) * d].copy_from_slice(&decision.start_obs);
+        self.next_obs[k * d..(k + 1) * d].copy_from_slice(next_obs);
+        self.choice[k] = choice;
+        self.ret[k] = decision.ret as f32;
+        self.discount[k] = decision.discount as f32;
+        self.next = (k + 1) % self.capacity;
+        self.len = (self.len + 1).min(self.capacity);
+    }
+}
+
+/// The learner: the online and target Q-networks, Adam, and the buffers of one update.
+struct Learner {
+    online: Mlp,
+    target: Mlp,
+    adam: Adam,
+    grad_clip: f32,
+    tau: f32,
+    batch: usize,
+    x: Vec<f32>,
+    x_next: Vec<f32>,
+    picked: Vec<usize>,
+    y: Vec<f32>,
+    d_out: Vec<f32>,
+    grad: Vec<f32>,
+    cache: Cache,
+}
+
+impl Learner {
+    fn new(q: Mlp, o: &OptionDqnConfig) -> Learner {
+        let n = q.n_params();
+        Learner {
+            target: q.clone(),
+            adam: Adam::new(n, o.lr as f32),
+            grad_clip: o.grad_clip as f32,
+            tau: o.tau as f32,
+            batch: o.batch_size,
+            x: Vec::new(),
+            x_next: Vec::new(),
+            picked: Vec::new(),
+            y: Vec::new(),
+            d_out: Vec::new(),
+            grad: vec![0.0; n],
+            cache: Cache::new(),
+            online: q,
+        }
+    }
+
+    /// One double-DQN step on a uniform batch; returns the mean Huber loss.
+    fn update(&mut self, replay: &Replay, rng: &mut StreamRng) -> f32 {
+        let (b, d) = (self.batch, replay.obs_dim);
+        let n_a = self.online.n_out();
+        self.x.clear();
+        self.x_next.clear();
+        let rows: Vec<usize> = (0..b).map(|_| rng.random_range(0..replay.len)).collect();
+        for &k in &rows {
+            self.x.extend_from_slice(&replay.obs[k * d..(k + 1) * d]);
+            self.x_next
+                .extend_from_slice(&replay.next_obs[k * d..(k + 1) * d]);
+        }
+        // a* = argmax_a Q(o', a) by the online net, valued by the target net.
+        let online_next = self.online.forward(&self.x_next, b, &mut self.cache);
+        self.picked.clear();
+        self.picked
+            .extend(online_next.chunks_exact(n_a).map(argmax));
+        let target_next = self.target.forward(&self.x_next, b, &mut self.cache);
+        self.y.clear();
+        for (r, (&k, &a)) in rows.iter().zip(&self.picked).enumerate() {
+            self.y
+                .push(replay.ret[k] + replay.discount[k] * target_next[r * n_a + a]);
+        }
+        let q = self.online.forward(&self.x, b, &mut self.cache);
+        self.d_out.clear();
+        self.d_out.resize(b * n_a, 0.0);
+        let mut loss = 0.0;
+        for (r, &k) in rows.iter().enumerate() {
+            let a = replay.choice[k];
+            let delta = q[r * n_a + a] - self.y[r];
+            // Huber with threshold 1: quadratic near 0, linear beyond.
+            loss += if delta.abs() <= 1.0 {
+                0.5 * delta * delta
+            } else {
+                delta.abs() - 0.5
+            };
+            self.d_out[r * n_a + a] = delta.clamp(-1.0, 1.0) / b as f32;
+        }
+        self.grad.iter_mut().for_each(|g| *g = 0.0);
+        self.online
+            .backward(&mut self.cache, &self.d_out, &mut self.grad, None);
+        clip_grad_norm(&mut self.grad, self.grad_clip);
+        self.adam.step(self.online.params_mut(), &self.grad);
+        polyak(self.target.params_mut(), self.online.params(), self.tau);
+        loss / b as f32
+    }
+}
+
+// -------------------------------------------------------------------------------------------
+// Training
+
+/// What a training ended with.
+pub struct Trained {
+    pub policy: OptionPolicy,
+    pub episodes: u64,
+    pub updates: u64,
+    pub wall_s: f64,
+}
+
+/// ε after `episode` of `episodes`: linear from `eps_start` to `eps_end` over `eps_fraction`.
+fn epsilon_at(o: &OptionDqnConfig, episode: u64, episodes: u64) -> f64 {
+    let span = (o.eps_fraction * episodes as f64).max(1.0);
+    let f = (episode as f64 / span).min(1.0);
+    o.eps_start + f * (o.eps_end - o.eps_start)
+}
+
+/// Trains for `episodes` episodes in `lab.option_dqn.envs` environments of `spec`, logging each
+/// finished episode to `metrics_csv` (the columns every run has). Training episode seeds are
+/// those of actor 0 of a MADDPG run of the same seed, disjoint from the evaluation's.
+pub fn train(
+    c: &Config,
+    spec: &EnvSpec,
+    run_seed: u64,
+    episodes: u64,
+    metrics_csv: &Path,
+    mut progress: impl FnMut(u64, &Totals),
+) -> io::Result<Trained> {
+    let o = LabConfig::of(c).option_dqn;
+    let started = Instant::now();
+    let mut init = rng(run_seed, Stream::Init, 0);
+    let mut envs: Vec<Env> = (0..o.envs).map(|_| Env::with_spec(c, spec)).collect();
+    let (n_uavs, obs_dim) = (envs[0].dims.n_uavs, envs[0].dims.obs);
+    let targets = Targets::new(c);
+    let mut sizes = vec![obs_dim];
+    sizes.extend(&o.hidden);
+    sizes.push(targets.len());
+    let q = Mlp::new(
+        MlpShape {
+            sizes,
+            head: Head::Linear,
+        },
+        &mut init,
+    );
+    let mut learner = Learner::new(q.clone(), &o);
+    let mut policies: Vec<OptionPolicy> = (0..o.envs)
+        .map(|_| OptionPolicy::new(c, &o, q.clone()))
+        .collect();
+    let mut replay = Replay::new(o.buffer, obs_dim);
+    let mut sample_rng = rng(run_seed, Stream::Replay, 0);
+    let mut metrics = MetricsWriter::open(metrics_csv)?;
+    let mut totals = Totals::new();
+    let gamma = o.gamma;
+    // Per env and UAV: the decision under way.
+    let mut pending = vec![OptionReturn::new(obs_dim); o.envs * n_uavs];
+    let mut acc = vec![EpisodeAccumulator::default(); o.envs];
+    let mut actions = vec![Action::default(); n_uavs];
+    let mut obs = vec![0f32; obs_dim];
+    let (mut started_episodes, mut finished, mut decisions, mut updates) = (0u64, 0u64, 0u64, 0u64);
+    let reset = |env: &mut Env, p: &mut OptionPolicy, k: u64| {
+        env.reset(train_episode_seed(run_seed, 0, k));
+        p.reset(
+            env,
+            uavnes_shared::streams::seed_of(run_seed, Stream::Exploration, k),
+        );
+    };
+    for (env, p) in envs.iter_mut().zip(&mut policies) {
+        reset(env, p, started_episodes);
+        started_episodes += 1;
+    }
+    while finished < episodes {
+        for e in 0..o.envs {
+            let (env, p) = (&mut envs[e], &mut policies[e]);
+            p.epsilon = epsilon_at(&o, finished, episodes);
+            p.act_with(env, &mut actions, |i, previous, o_i| {
+                let d = &mut pending[e * n_uavs + i];
+                if let Some(choice) = previous {
+                    replay.push(d, choice, o_i);
+                    decisions += 1;
+                }
+                d.start(o_i);
+            });
+            let info = env.step(&actions);
+            acc[e].add(&info);
+            for (i, &r) in env.rewards().iter().enumerate() {
+                pending[e * n_uavs + i].add(r, gamma);
+            }
+            if info.done {
+                // The time limit truncates: the last decisions bootstrap from o_i(T).
+                for i in 0..n_uavs {
+                    env.observation(i, &mut obs);
+                    let choice = p.choice(i).expect("a decision under way");
+                    replay.push(&pending[e * n_uavs + i], choice, &obs);
+                    decisions += 1;
+                }
+                finished += 1;
+                metrics.write(
+                    finished,
+                    0,
+                    &acc[e].finish(),
+                    &mut totals,
+                    updates,
+                    started.elapsed().as_secs_f64(),
+                )?;
+                progress(finished, &totals);
+                acc[e] = EpisodeAccumulator::default();
+                if finished >= episodes {
+                    break;
+                }
+                reset(env, p, started_episodes);
+                started_episodes += 1;
+            }
+        }
+        let due = (decisions.saturating_sub(o.learning_starts as u64) as f64
+            * o.updates_per_decision) as u64;
+        if replay.len >= o.batch_size.max(o.learning_starts.min(o.buffer)) {
+            while updates < due {
+                let loss = learner.update(&replay, &mut sample_rng);
+                totals.add_update(&UpdateStats {
+                    critic_loss: vec![loss],
+                    actor_loss: vec![f32::NAN],
+                    q_mean: Vec::new(),
+                });
+                updates += 1;
+            }
+            for p in &mut policies {
+                p.q.params_mut().copy_from_slice(learner.online.params());
+            }
+        }
+    }
+    metrics.sync()?;
+    let mut policy = OptionPolicy::new(c, &o, learner.online);
+    policy.epsilon = 0.0;
+    Ok(Trained {
+        policy,
+        episodes: finished,
+        updates,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,184 @@
+//! Target choice with temporal abstraction (`lab.algo = "option_dqn"`): the targets, the
+//! controller that flies to them and stops, when a decision ends, the option's discounted
+//! return, and a training run that is reproducible and logs every episode.
+
+use uavnes_envsim::{Action, Env, Policy};
+use uavnes_lab::LabConfig;
+use uavnes_lab::option_dqn::{OptionPolicy, OptionReturn, Targets, cell_centre_xy_m, train};
+use uavnes_shared::Config;
+use uavnes_shared::nn::{Head, Mlp, MlpShape};
+use uavnes_shared::streams::{Stream, rng};
+
+fn config(overrides: &[&str]) -> Config {
+    let mut b = uavnes_lab::config_builder().set("lab.algo=\"option_dqn\"");
+    for o in overrides {
+        b = b.set(o);
+    }
+    b.build().unwrap()
+}
+
+/// A Q-network whose every output is 0, so the greedy choice is always the first: cell 0.
+fn zero_q(c: &Config, env: &Env) -> Mlp {
+    let mut q = Mlp::new(
+        MlpShape {
+            sizes: vec![env.dims.obs, 8, Targets::new(c).len()],
+            head: Head::Linear,
+        },
+        &mut rng(1, Stream::Init, 0),
+    );
+    q.params_mut().iter_mut().for_each(|w| *w = 0.0);
+    q
+}
+
+#[test]
+fn the_targets_are_the_cells_centres_the_users_centroid_and_stay() {
+    let c = config(&[]);
+    let mut env = Env::with_spec(&c, &uavnes_lab::env_spec(&c));
+    env.reset(7);
+    let t = Targets::new(&c);
+    let layout = uavnes_envsim::layout::Layout::new(&c.layout);
+    assert_eq!(t.len(), layout.n_cells() + 2);
+    for k in 0..layout.n_cells() {
+        let p = t.target_xy_m(&env, 0, k);
+        assert_eq!(p, cell_centre_xy_m(&layout, c.layout.isd_m, k));
+        // A third of the inter-site distance from the cell's site, unless the area clamps it.
+        let s = layout.sites_xy_m[layout.cells[k].site];
+        assert!((p[0] - s[0]).hypot(p[1] - s[1]) <= c.layout.isd_m / 3.0 + 1e-9);
+    }
+    // The three sectors of a site point apart.
+    let (a, b) = (t.target_xy_m(&env, 0, 0), t.target_xy_m(&env, 0, 1));
+    assert!((a[0] - b[0]).hypot(a[1] - b[1]) > 100.0);
+    // Stay is where the UAV is; so is the centroid when it sees no user.
+    let q = env.uav_xy_m()[1];
+    assert_eq!(t.target_xy_m(&env, 1, t.len() - 1), q);
+    let centroid = t.target_xy_m(&env, 1, t.len() - 2);
+    let view = env.view();
+    let (_, seen) = view.nearest_users(
+        q,
+        c.observation.nearest_users as usize,
+        c.observation.radius_m,
+    );
+    if seen == 0 {
+        assert_eq!(centroid, q);
+    } else {
+        assert!((centroid[0] - q[0]).hypot(centroid[1] - q[1]) <= c.observation.radius_m);
+    }
+}
+
+#[test]
+fn the_controller_flies_straight_to_the_target_stops_and_then_decides_again() {
+    let c = config(&["lab.option_dqn.max_option_steps=200"]);
+    let spec = uavnes_lab::env_spec(&c);
+    let mut env = Env::with_spec(&c, &spec);
+    env.reset(3);
+    let o = LabConfig::of(&c).option_dqn;
+    let mut p = OptionPolicy::new(&c, &o, zero_q(&c, &env));
+    p.reset(&env, 1);
+    let target = Targets::new(&c).target_xy_m(&env, 0, 0);
+    let n = env.dims.n_uavs;
+    let mut actions = vec![Action::default(); n];
+    let mut decisions = vec![0u32; n];
+    let start = env.uav_xy_m()[0];
+    let d0 = (target[0] - start[0]).hypot(target[1] - start[1]);
+    let step_m = env.limits.v_max_mps * env.dt_s();
+    let flight_steps = (d0 / step_m).ceil() as u32;
+    let mut last_d = d0;
+    for t in 0..flight_steps {
+        p.act_with(&env, &mut actions, |i, _, _| decisions[i] += 1);
+        let a = actions[0];
+        assert!((a.power_w - o.power_fraction * c.uav.p_max_w).abs() < 1e-9);
+        env.step(&actions);
+        let q = env.uav_xy_m()[0];
+        let d = (target[0] - q[0]).hypot(target[1] - q[1]);
+        // Full speed while far, straight on: the distance falls by v_max·Δt a step.
+        if t + 1 < flight_steps {
+            assert!(
+                (last_d - d - step_m).abs() < 1e-6,
+                "step {t}: {last_d} -> {d}"
+            );
+        }
+        last_d = d;
+    }
+    assert!(last_d < 1e-6, "arrived: {last_d} m left");
+    assert_eq!(decisions[0], 1, "one decision for the whole transit");
+    // Arrived, the decision ends; the next (again cell 0) holds the UAV there at v = 0.
+    p.act_with(&env, &mut actions, |i, previous, _| {
+        decisions[i] += 1;
+        if i == 0 {
+            assert_eq!(previous, Some(0));
+        }
+    });
+    assert_eq!(decisions[0], 2);
+    assert_eq!(actions[0].v_mps, [0.0, 0.0]);
+}
+
+#[test]
+fn a_decision_ends_after_its_step_limit_short_of_its_target() {
+    let c = config(&["lab.option_dqn.max_option_steps=2"]);
+    let mut env = Env::with_spec(&c, &uavnes_lab::env_spec(&c));
+    env.reset(3);
+    let o = LabConfig::of(&c).option_dqn;
+    let mut p = OptionPolicy::new(&c, &o, zero_q(&c, &env));
+    p.reset(&env, 1);
+    let mut actions = vec![Action::default(); env.dims.n_uavs];
+    let mut starts = Vec::new();
+    for t in 0..6 {
+        p.act_with(&env, &mut actions, |i, _, _| {
+            if i == 0 {
+                starts.push(t)
+            }
+        });
+        env.step(&actions);
+    }
+    let t = Targets::new(&c).target_xy_m(&env, 0, 0);
+    let q = env.uav_xy_m()[0];
+    assert!(
+        (t[0] - q[0]).hypot(t[1] - q[1]) > 1.0,
+        "still short of cell 0"
+    );
+    assert_eq!(starts, [0, 2, 4]);
+}
+
+/// The option's return is the discounted sum of its steps' rewards, and its bootstrap
+/// discount γ^τ: the SMDP target y = R + γ^τ·max Q(o').
+#[test]
+fn an_options_return_discounts_each_step_and_its_bootstrap_by_its_length() {
+    let mut d = OptionReturn::new(2);
+    d.start(&[1.0, 2.0]);
+    for r in [1.0, 2.0, 4.0] {
+        d.add(r, 0.5);
+    }
+    assert_eq!(d.ret, 1.0 + 0.5 * 2.0 + 0.25 * 4.0);
+    assert_eq!(d.discount, 0.125);
+    assert_eq!(d.start_obs, [1.0, 2.0]);
+    d.start(&[3.0, 4.0]);
+    assert_eq!((d.ret, d.discount), (0.0, 1.0));
+}
+
+#[test]
+fn training_logs_every_episode_and_is_the_same_run_for_the_same_seed() {
+    let c = config(&[
+        "lab.option_dqn.envs=2",
+        "lab.option_dqn.learning_starts=64",
+        "lab.option_dqn.batch_size=16",
+        "lab.option_dqn.hidden=[16]",
+    ]);
+    let spec = uavnes_lab::env_spec(&c);
+    let dir = std::env::temp_dir().join(format!("uavnes-option-dqn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |seed: u64, name: &str| {
+        let path = dir.join(name);
+        let mut seen = Vec::new();
+        let t = train(&c, &spec, seed, 3, &path, |k, _| seen.push(k)).unwrap();
+        assert_eq!(seen, [1, 2, 3]);
+        let rows = uavnes_learner::train::metrics::read_metrics(&path).unwrap();
+        assert_eq!(rows.len(), 3);
+        assert!(t.updates > 0, "learning started within 3 episodes");
+        t
+    };
+    let (a, b, other) = (run(5, "a.csv"), run(5, "b.csv"), run(6, "c.csv"));
+    assert_eq!(a.updates, b.updates);
+    assert_eq!(a.policy.q.params(), b.policy.q.params());
+    assert_ne!(a.policy.q.params(), other.policy.q.params());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
