@@ -24,9 +24,18 @@ pub struct LabConfig {
     pub shaping_margin: f64,
     /// Critics read the afterstate ([`crate::afterstate::Afterstate`]).
     pub critic_afterstate: bool,
-    /// The learner: `maddpg` (the core's) or `option_dqn` ([`crate::option_dqn`]).
+    /// The learner: `maddpg` (the core's), `option_dqn` ([`crate::option_dqn`]) or
+    /// `option_vdn` ([`crate::option_vdn`]).
     pub algo: String,
     pub option_dqn: OptionDqnConfig,
+    pub option_vdn: OptionVdnConfig,
+}
+
+/// What [`crate::option_vdn`] adds to `[lab.option_dqn]`, whose settings it shares.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptionVdnConfig {
+    pub decision_steps: u32,
 }
 
 /// The hyperparameters of [`crate::option_dqn`], each with its symbol and meaning in
@@ -53,7 +62,7 @@ pub struct OptionDqnConfig {
 }
 
 /// The learners `lab.algo` names.
-pub const ALGOS: [&str; 2] = ["maddpg", "option_dqn"];
+pub const ALGOS: [&str; 3] = ["maddpg", "option_dqn", "option_vdn"];
 
 /// `defaults.toml`: the lab's table with every option at its default.
 pub const DEFAULTS: &str = include_str!("defaults.toml");
@@ -188,16 +197,32 @@ pub fn validate(c: &Config) -> Vec<FieldError> {
         }
     }
     for (field, value, min, max) in [
-        ("batch_size", o.batch_size, 1, 65_536),
-        ("buffer", o.buffer, 1, 10_000_000),
-        ("learning_starts", o.learning_starts, 1, 10_000_000),
-        ("max_option_steps", o.max_option_steps as usize, 1, 10_000),
-        ("stay_steps", o.stay_steps as usize, 1, 10_000),
-        ("envs", o.envs, 1, 1024),
+        ("option_dqn.batch_size", o.batch_size, 1, 65_536),
+        ("option_dqn.buffer", o.buffer, 1, 10_000_000),
+        (
+            "option_dqn.learning_starts",
+            o.learning_starts,
+            1,
+            10_000_000,
+        ),
+        (
+            "option_dqn.max_option_steps",
+            o.max_option_steps as usize,
+            1,
+            10_000,
+        ),
+        ("option_dqn.stay_steps", o.stay_steps as usize, 1, 10_000),
+        ("option_dqn.envs", o.envs, 1, 1024),
+        (
+            "option_vdn.decision_steps",
+            lab.option_vdn.decision_steps as usize,
+            1,
+            10_000,
+        ),
     ] {
         if !(min..=max).contains(&value) {
             push(
-                &format!("option_dqn.{field}"),
+                field,
                 inconsistent(&format!("{value} is outside {min}..={max}")),
             );
         }

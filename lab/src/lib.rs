@@ -7,8 +7,8 @@
 //! - a reward term ([`shaping::Shaping`]);
 //! - a critic input ([`afterstate::AfterstateInput`]);
 //! - an actor-loss term ([`teacher::TeacherTerm`]);
-//! - a learner of its own ([`option_dqn`]: target choice with temporal abstraction), selected
-//!   by `lab.algo`;
+//! - learners of its own, selected by `lab.algo`: target choice with temporal abstraction
+//!   ([`option_dqn`]) and value decomposition over those choices ([`option_vdn`]);
 //! - its own config table `[lab]` and the presets `teacher` and `climb` ([`config`]).
 //!
 //! The `uavnes` binary links it with its `lab` feature; [`EXTENSIONS`] is what it passes on.
@@ -21,6 +21,7 @@ pub mod claim;
 pub mod climb;
 pub mod config;
 pub mod option_dqn;
+pub mod option_vdn;
 pub mod shaping;
 pub mod teacher;
 
@@ -52,7 +53,7 @@ pub fn algo(c: &Config) -> Option<Algo> {
         option_dqn::NAME => Some(Algo {
             name: option_dqn::NAME,
             train: |run| {
-                let trained = option_dqn::train(
+                let t = option_dqn::train(
                     run.config,
                     run.env,
                     run.seed,
@@ -60,7 +61,21 @@ pub fn algo(c: &Config) -> Option<Algo> {
                     run.metrics_csv,
                     &mut *run.progress,
                 )?;
-                Ok(Box::new(trained.policy))
+                Ok(Box::new(t.policy))
+            },
+        }),
+        option_vdn::NAME => Some(Algo {
+            name: option_vdn::NAME,
+            train: |run| {
+                let t = option_vdn::train(
+                    run.config,
+                    run.env,
+                    run.seed,
+                    run.episodes,
+                    run.metrics_csv,
+                    &mut *run.progress,
+                )?;
+                Ok(Box::new(t.policy))
             },
         }),
         _ => None,

@@ -113,6 +113,8 @@ struct Flight {
     steps: u32,
     /// Steps after which the decision ends even short of its target.
     limit: u32,
+    /// Whether arriving ends it.
+    on_arrival: bool,
 }
 
 /// How the controller flies UAV `i` to its target: straight, at up to v_max, at a fixed power.
@@ -128,12 +130,11 @@ fn controller(env: &Env, i: usize, f: &Flight, power_w: f64) -> Action {
     }
 }
 
-/// Whether a decision ends after its latest step: the UAV is at its target (a flight), or the
-/// decision's steps are up.
-fn ended(env: &Env, i: usize, f: &Flight, stay: usize) -> bool {
+/// Whether a decision ends after its latest step: the UAV is at its target (a flight that
+/// ends on arrival), or the decision's steps are up.
+fn ended(env: &Env, i: usize, f: &Flight) -> bool {
     let q = env.uav_xy_m()[i];
-    let arrived =
-        f.choice != stay && (q[0] - f.target_xy_m[0]).hypot(q[1] - f.target_xy_m[1]) < 1e-6;
+    let arrived = f.on_arrival && (q[0] - f.target_xy_m[0]).hypot(q[1] - f.target_xy_m[1]) < 1e-6;
     arrived || f.steps >= f.limit
 }
 
@@ -147,8 +148,12 @@ pub struct OptionPolicy {
     power_w: f64,
     max_option_steps: u32,
     stay_steps: u32,
+    /// Every decision lasts this many steps, arrived or not (all UAVs decide together);
+    /// `None`: a flight ends on arrival, a stay after `stay_steps`.
+    pub fixed_steps: Option<u32>,
     /// ε of ε-greedy (0 in evaluation).
     pub epsilon: f64,
+    name: &'static str,
     rng: StreamRng,
     flights: Vec<Option<Flight>>,
     obs: Vec<f32>,
@@ -166,7 +171,9 @@ impl OptionPolicy {
             power_w: o.power_fraction * c.uav.p_max_w,
             max_option_steps: o.max_option_steps,
             stay_steps: o.stay_steps,
+            fixed_steps: None,
             epsilon: 0.0,
+            name: NAME,
             rng: StreamRng::seed_from_u64(0),
             flights: Vec::new(),
             obs: Vec::new(),
@@ -187,16 +194,17 @@ impl OptionPolicy {
 
     /// Starts decision `choice` for UAV `i`.
     fn start(&mut self, env: &Env, i: usize, choice: usize) {
-        let limit = if choice == self.targets.stay() {
-            self.stay_steps
-        } else {
-            self.max_option_steps
+        let limit = match self.fixed_steps {
+            Some(k) => k,
+            None if choice == self.targets.stay() => self.stay_steps,
+            None => self.max_option_steps,
         };
         self.flights[i] = Some(Flight {
             choice,
             target_xy_m: self.targets.target_xy_m(env, i, choice),
             steps: 0,
             limit,
+            on_arrival: self.fixed_steps.is_none() && choice != self.targets.stay(),
         });
     }
 
@@ -208,10 +216,9 @@ impl OptionPolicy {
         actions: &mut [Action],
         mut decided: impl FnMut(usize, Option<usize>, &[f32]),
     ) {
-        let stay = self.targets.stay();
         for i in 0..actions.len() {
             let previous = self.flights[i];
-            if previous.is_none_or(|f| ended(env, i, &f, stay)) {
+            if previous.is_none_or(|f| ended(env, i, &f)) {
                 env.observation(i, &mut self.obs);
                 decided(i, previous.map(|f| f.choice), &self.obs);
                 let choice = self.choose();
@@ -221,6 +228,12 @@ impl OptionPolicy {
             actions[i] = controller(env, i, f, self.power_w);
             f.steps += 1;
         }
+    }
+
+    /// The policy under the name the evaluation table gives it.
+    pub fn named(mut self, name: &'static str) -> OptionPolicy {
+        self.name = name;
+        self
     }
 
     /// The choice of UAV `i`'s decision under way.
@@ -241,7 +254,7 @@ fn argmax(v: &[f32]) -> usize {
 
 impl Policy for OptionPolicy {
     fn name(&self) -> &str {
-        NAME
+        self.name
     }
 
     fn reset(&mut self, env: &Env, seed: u64) {
@@ -291,9 +304,12 @@ impl OptionReturn {
     }
 }
 
-/// Decisions, uniformly sampled: (o_i at the start, choice, R, γ^τ, o_i at the end).
-struct Replay {
+/// Decisions, uniformly sampled. A row holds `agents` decisions taken together and one return:
+/// (o at the start, choice) per agent, R, γ^τ, o at the end per agent. Independent learners
+/// store one agent per row; value decomposition (`option_vdn`) the whole fleet.
+pub(crate) struct Replay {
     obs_dim: usize,
+    agents: usize,
     capacity: usize,
     len: usize,
     next: usize,
@@ -305,35 +321,50 @@ struct Replay {
 }
 
 impl Replay {
-    fn new(capacity: usize, obs_dim: usize) -> Replay {
+    pub(crate) fn new(capacity: usize, agents: usize, obs_dim: usize) -> Replay {
         Replay {
             obs_dim,
+            agents,
             capacity,
             len: 0,
             next: 0,
-            obs: vec![0.0; capacity * obs_dim],
-            next_obs: vec![0.0; capacity * obs_dim],
-            choice: vec![0; capacity],
+            obs: vec![0.0; capacity * agents * obs_dim],
+            next_obs: vec![0.0; capacity * agents * obs_dim],
+            choice: vec![0; capacity * agents],
             ret: vec![0.0; capacity],
             discount: vec![0.0; capacity],
         }
     }
 
-    fn push(&mut self, decision: &OptionReturn, choice: usize, next_obs: &[f32]) {
-        let (k, d) = (self.next, self.obs_dim);
-        self.obs[k * d..(k + 1) * d].copy_from_slice(&decision.start_obs);
-        self.next_obs[k * d..(k + 1) * d].copy_from_slice(next_obs);
-        self.choice[k] = choice;
-        self.ret[k] = decision.ret as f32;
-        self.discount[k] = decision.discount as f32;
+    pub(crate) fn len(&self) -> usize {
+        self.len
+    }
+
+    /// One row: each agent's decision (o at its start), its choice and o at its end, with the
+    /// row's return and γ^τ.
+    pub(crate) fn push(
+        &mut self,
+        start_obs: &[f32],
+        choices: &[usize],
+        ret: f64,
+        discount: f64,
+        next_obs: &[f32],
+    ) {
+        let (k, w) = (self.next, self.agents * self.obs_dim);
+        self.obs[k * w..(k + 1) * w].copy_from_slice(start_obs);
+        self.next_obs[k * w..(k + 1) * w].copy_from_slice(next_obs);
+        self.choice[k * self.agents..(k + 1) * self.agents].copy_from_slice(choices);
+        self.ret[k] = ret as f32;
+        self.discount[k] = discount as f32;
         self.next = (k + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
 }
 
-/// The learner: the online and target Q-networks, Adam, and the buffers of one update.
-struct Learner {
-    online: Mlp,
+/// The learner: the online and target Q-networks (one, shared by the UAVs), Adam, and the
+/// buffers of one update.
+pub(crate) struct Learner {
+    pub(crate) online: Mlp,
     target: Mlp,
     adam: Adam,
     grad_clip: f32,
@@ -349,7 +380,7 @@ struct Learner {
 }
 
 impl Learner {
-    fn new(q: Mlp, o: &OptionDqnConfig) -> Learner {
+    pub(crate) fn new(q: Mlp, o: &OptionDqnConfig) -> Learner {
         let n = q.n_params();
         Learner {
             target: q.clone(),
@@ -368,43 +399,51 @@ impl Learner {
         }
     }
 
-    /// One double-DQN step on a uniform batch; returns the mean Huber loss.
-    fn update(&mut self, replay: &Replay, rng: &mut StreamRng) -> f32 {
-        let (b, d) = (self.batch, replay.obs_dim);
+    /// One double-DQN step on a uniform batch of rows; returns the mean Huber loss. A row's
+    /// value is the sum of its agents' Q (one agent: plain DQN; the fleet: VDN, Sunehag et al.
+    /// 2018): Q_tot = Σ_i Q(o_i, a_i), y = R + γ^τ Σ_i Q'(o'_i, argmax_a Q(o'_i, a)).
+    pub(crate) fn update(&mut self, replay: &Replay, rng: &mut StreamRng) -> f32 {
+        let (b, n) = (self.batch, replay.agents);
+        let w = n * replay.obs_dim;
         let n_a = self.online.n_out();
         self.x.clear();
         self.x_next.clear();
         let rows: Vec<usize> = (0..b).map(|_| rng.random_range(0..replay.len)).collect();
         for &k in &rows {
-            self.x.extend_from_slice(&replay.obs[k * d..(k + 1) * d]);
+            self.x.extend_from_slice(&replay.obs[k * w..(k + 1) * w]);
             self.x_next
-                .extend_from_slice(&replay.next_obs[k * d..(k + 1) * d]);
+                .extend_from_slice(&replay.next_obs[k * w..(k + 1) * w]);
         }
         // a* = argmax_a Q(o', a) by the online net, valued by the target net.
-        let online_next = self.online.forward(&self.x_next, b, &mut self.cache);
+        let online_next = self.online.forward(&self.x_next, b * n, &mut self.cache);
         self.picked.clear();
         self.picked
             .extend(online_next.chunks_exact(n_a).map(argmax));
-        let target_next = self.target.forward(&self.x_next, b, &mut self.cache);
+        let target_next = self.target.forward(&self.x_next, b * n, &mut self.cache);
         self.y.clear();
-        for (r, (&k, &a)) in rows.iter().zip(&self.picked).enumerate() {
-            self.y
-                .push(replay.ret[k] + replay.discount[k] * target_next[r * n_a + a]);
+        for (r, &k) in rows.iter().enumerate() {
+            let next: f32 = (r * n..(r + 1) * n)
+                .map(|j| target_next[j * n_a + self.picked[j]])
+                .sum();
+            self.y.push(replay.ret[k] + replay.discount[k] * next);
         }
-        let q = self.online.forward(&self.x, b, &mut self.cache);
+        let q = self.online.forward(&self.x, b * n, &mut self.cache);
         self.d_out.clear();
-        self.d_out.resize(b * n_a, 0.0);
+        self.d_out.resize(b * n * n_a, 0.0);
         let mut loss = 0.0;
         for (r, &k) in rows.iter().enumerate() {
-            let a = replay.choice[k];
-            let delta = q[r * n_a + a] - self.y[r];
+            let chosen = |j: usize| j * n_a + replay.choice[k * n + j - r * n];
+            let total: f32 = (r * n..(r + 1) * n).map(|j| q[chosen(j)]).sum();
+            let delta = total - self.y[r];
             // Huber with threshold 1: quadratic near 0, linear beyond.
             loss += if delta.abs() <= 1.0 {
                 0.5 * delta * delta
             } else {
                 delta.abs() - 0.5
             };
-            self.d_out[r * n_a + a] = delta.clamp(-1.0, 1.0) / b as f32;
+            for j in r * n..(r + 1) * n {
+                self.d_out[chosen(j)] = delta.clamp(-1.0, 1.0) / b as f32;
+            }
         }
         self.grad.iter_mut().for_each(|g| *g = 0.0);
         self.online
@@ -434,6 +473,91 @@ fn epsilon_at(o: &OptionDqnConfig, episode: u64, episodes: u64) -> f64 {
     o.eps_start + f * (o.eps_end - o.eps_start)
 }
 
+/// How decisions and rewards become replay rows: the credit assignment of a learner over
+/// [`OptionPolicy`]'s choices.
+pub(crate) trait Credit {
+    /// Decisions per replay row.
+    fn agents(&self) -> usize;
+    /// Every decision lasts this many steps ([`OptionPolicy::fixed_steps`]).
+    fn fixed_steps(&self) -> Option<u32>;
+    /// UAV `i` of env `e` takes a new decision from `o_i`, ending `previous` (if any) there;
+    /// returns the rows written.
+    fn decided(
+        &mut self,
+        e: usize,
+        i: usize,
+        previous: Option<usize>,
+        o_i: &[f32],
+        replay: &mut Replay,
+    ) -> u64;
+    /// The rewards r_i (eq. 27) of env `e`'s latest step.
+    fn rewarded(&mut self, e: usize, rewards: &[f64]);
+    /// Env `e`'s episode hit its time limit: the decisions under way end with o(T), which they
+    /// bootstrap from; returns the rows written.
+    fn truncated(&mut self, e: usize, env: &Env, policy: &OptionPolicy, replay: &mut Replay)
+    -> u64;
+}
+
+/// Independent learners: each UAV's decision is a row of its own, with its own return.
+struct Independent {
+    n_uavs: usize,
+    gamma: f64,
+    pending: Vec<OptionReturn>,
+    obs: Vec<f32>,
+}
+
+impl Credit for Independent {
+    fn agents(&self) -> usize {
+        1
+    }
+
+    fn fixed_steps(&self) -> Option<u32> {
+        None
+    }
+
+    fn decided(
+        &mut self,
+        e: usize,
+        i: usize,
+        previous: Option<usize>,
+        o_i: &[f32],
+        replay: &mut Replay,
+    ) -> u64 {
+        let d = &mut self.pending[e * self.n_uavs + i];
+        let rows = match previous {
+            Some(choice) => {
+                replay.push(&d.start_obs, &[choice], d.ret, d.discount, o_i);
+                1
+            }
+            None => 0,
+        };
+        d.start(o_i);
+        rows
+    }
+
+    fn rewarded(&mut self, e: usize, rewards: &[f64]) {
+        for (i, &r) in rewards.iter().enumerate() {
+            self.pending[e * self.n_uavs + i].add(r, self.gamma);
+        }
+    }
+
+    fn truncated(
+        &mut self,
+        e: usize,
+        env: &Env,
+        policy: &OptionPolicy,
+        replay: &mut Replay,
+    ) -> u64 {
+        for i in 0..self.n_uavs {
+            env.observation(i, &mut self.obs);
+            let choice = policy.choice(i).expect("a decision under way");
+            let d = &self.pending[e * self.n_uavs + i];
+            replay.push(&d.start_obs, &[choice], d.ret, d.discount, &self.obs);
+        }
+        self.n_uavs as u64
+    }
+}
+
 /// Trains for `episodes` episodes in `lab.option_dqn.envs` environments of `spec`, logging each
 /// finished episode to `metrics_csv` (the columns every run has). Training episode seeds are
 /// those of actor 0 of a MADDPG run of the same seed, disjoint from the evaluation's.
@@ -443,17 +567,39 @@ pub fn train(
     run_seed: u64,
     episodes: u64,
     metrics_csv: &Path,
+    progress: impl FnMut(u64, &Totals),
+) -> io::Result<Trained> {
+    let o = LabConfig::of(c).option_dqn;
+    let env = Env::with_spec(c, spec);
+    let credit = Independent {
+        n_uavs: env.dims.n_uavs,
+        gamma: o.gamma,
+        pending: vec![OptionReturn::new(env.dims.obs); o.envs * env.dims.n_uavs],
+        obs: vec![0.0; env.dims.obs],
+    };
+    run(c, spec, run_seed, episodes, metrics_csv, progress, credit)
+}
+
+/// The training loop of the option learners: `lab.option_dqn.envs` environments stepped
+/// together, ε-greedy choices, rows written by `credit`, `updates_per_decision` double-DQN
+/// updates per row once `learning_starts` rows are in, and the new Q copied to the policies.
+pub(crate) fn run(
+    c: &Config,
+    spec: &EnvSpec,
+    run_seed: u64,
+    episodes: u64,
+    metrics_csv: &Path,
     mut progress: impl FnMut(u64, &Totals),
+    mut credit: impl Credit,
 ) -> io::Result<Trained> {
     let o = LabConfig::of(c).option_dqn;
     let started = Instant::now();
     let mut init = rng(run_seed, Stream::Init, 0);
     let mut envs: Vec<Env> = (0..o.envs).map(|_| Env::with_spec(c, spec)).collect();
     let (n_uavs, obs_dim) = (envs[0].dims.n_uavs, envs[0].dims.obs);
-    let targets = Targets::new(c);
     let mut sizes = vec![obs_dim];
     sizes.extend(&o.hidden);
-    sizes.push(targets.len());
+    sizes.push(Targets::new(c).len());
     let q = Mlp::new(
         MlpShape {
             sizes,
@@ -463,19 +609,19 @@ pub fn train(
     );
     let mut learner = Learner::new(q.clone(), &o);
     let mut policies: Vec<OptionPolicy> = (0..o.envs)
-        .map(|_| OptionPolicy::new(c, &o, q.clone()))
+        .map(|_| {
+            let mut p = OptionPolicy::new(c, &o, q.clone());
+            p.fixed_steps = credit.fixed_steps();
+            p
+        })
         .collect();
-    let mut replay = Replay::new(o.buffer, obs_dim);
+    let mut replay = Replay::new(o.buffer, credit.agents(), obs_dim);
     let mut sample_rng = rng(run_seed, Stream::Replay, 0);
     let mut metrics = MetricsWriter::open(metrics_csv)?;
     let mut totals = Totals::new();
-    let gamma = o.gamma;
-    // Per env and UAV: the decision under way.
-    let mut pending = vec![OptionReturn::new(obs_dim); o.envs * n_uavs];
     let mut acc = vec![EpisodeAccumulator::default(); o.envs];
     let mut actions = vec![Action::default(); n_uavs];
-    let mut obs = vec![0f32; obs_dim];
-    let (mut started_episodes, mut finished, mut decisions, mut updates) = (0u64, 0u64, 0u64, 0u64);
+    let (mut started_episodes, mut finished, mut rows, mut updates) = (0u64, 0u64, 0u64, 0u64);
     let reset = |env: &mut Env, p: &mut OptionPolicy, k: u64| {
         env.reset(train_episode_seed(run_seed, 0, k));
         p.reset(
@@ -492,26 +638,13 @@ pub fn train(
             let (env, p) = (&mut envs[e], &mut policies[e]);
             p.epsilon = epsilon_at(&o, finished, episodes);
             p.act_with(env, &mut actions, |i, previous, o_i| {
-                let d = &mut pending[e * n_uavs + i];
-                if let Some(choice) = previous {
-                    replay.push(d, choice, o_i);
-                    decisions += 1;
-                }
-                d.start(o_i);
+                rows += credit.decided(e, i, previous, o_i, &mut replay);
             });
             let info = env.step(&actions);
             acc[e].add(&info);
-            for (i, &r) in env.rewards().iter().enumerate() {
-                pending[e * n_uavs + i].add(r, gamma);
-            }
+            credit.rewarded(e, env.rewards());
             if info.done {
-                // The time limit truncates: the last decisions bootstrap from o_i(T).
-                for i in 0..n_uavs {
-                    env.observation(i, &mut obs);
-                    let choice = p.choice(i).expect("a decision under way");
-                    replay.push(&pending[e * n_uavs + i], choice, &obs);
-                    decisions += 1;
-                }
+                rows += credit.truncated(e, env, p, &mut replay);
                 finished += 1;
                 metrics.write(
                     finished,
@@ -530,9 +663,9 @@ pub fn train(
                 started_episodes += 1;
             }
         }
-        let due = (decisions.saturating_sub(o.learning_starts as u64) as f64
-            * o.updates_per_decision) as u64;
-        if replay.len >= o.batch_size.max(o.learning_starts.min(o.buffer)) {
+        let due =
+            (rows.saturating_sub(o.learning_starts as u64) as f64 * o.updates_per_decision) as u64;
+        if replay.len() >= o.batch_size.max(o.learning_starts.min(o.buffer)) {
             while updates < due {
                 let loss = learner.update(&replay, &mut sample_rng);
                 totals.add_update(&UpdateStats {
@@ -549,7 +682,7 @@ pub fn train(
     }
     metrics.sync()?;
     let mut policy = OptionPolicy::new(c, &o, learner.online);
-    policy.epsilon = 0.0;
+    policy.fixed_steps = credit.fixed_steps();
     Ok(Trained {
         policy,
         episodes: finished,

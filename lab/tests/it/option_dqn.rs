@@ -1,10 +1,11 @@
-//! Target choice with temporal abstraction (`lab.algo = "option_dqn"`): the targets, the
-//! controller that flies to them and stops, when a decision ends, the option's discounted
-//! return, and a training run that is reproducible and logs every episode.
+//! Target choice with temporal abstraction (`lab.algo = "option_dqn"`, and `option_vdn` over
+//! the same choices): the targets, the controller that flies to them and stops, when a decision
+//! ends, the option's discounted return, and training runs that are reproducible and log every
+//! episode.
 
 use uavnes_envsim::{Action, Env, Policy};
 use uavnes_lab::LabConfig;
-use uavnes_lab::option_dqn::{OptionPolicy, OptionReturn, Targets, cell_centre_xy_m, train};
+use uavnes_lab::option_dqn::{OptionPolicy, OptionReturn, Targets, Trained, cell_centre_xy_m};
 use uavnes_shared::Config;
 use uavnes_shared::nn::{Head, Mlp, MlpShape};
 use uavnes_shared::streams::{Stream, rng};
@@ -139,6 +140,33 @@ fn a_decision_ends_after_its_step_limit_short_of_its_target() {
     assert_eq!(starts, [0, 2, 4]);
 }
 
+#[test]
+fn with_fixed_steps_the_fleet_decides_together_and_arrival_does_not_end_a_decision() {
+    let c = config(&[]);
+    let mut env = Env::with_spec(&c, &uavnes_lab::env_spec(&c));
+    env.reset(3);
+    let o = LabConfig::of(&c).option_dqn;
+    let mut p = OptionPolicy::new(&c, &o, zero_q(&c, &env));
+    p.fixed_steps = Some(4);
+    p.reset(&env, 1);
+    let n = env.dims.n_uavs;
+    let mut actions = vec![Action::default(); n];
+    let mut starts = vec![Vec::new(); n];
+    // 60 steps at up to 20 m/s: every UAV reaches cell 0's centre on the way.
+    for t in 0..60 {
+        p.act_with(&env, &mut actions, |i, _, _| starts[i].push(t));
+        env.step(&actions);
+    }
+    let every_4: Vec<u32> = (0..15).map(|k| 4 * k).collect();
+    for s in &starts {
+        assert_eq!(s, &every_4);
+    }
+    let target = Targets::new(&c).target_xy_m(&env, 0, 0);
+    for q in env.uav_xy_m() {
+        assert!((q[0] - target[0]).hypot(q[1] - target[1]) < 1e-6);
+    }
+}
+
 /// The option's return is the discounted sum of its steps' rewards, and its bootstrap
 /// discount γ^τ: the SMDP target y = R + γ^τ·max Q(o').
 #[test]
@@ -155,30 +183,43 @@ fn an_options_return_discounts_each_step_and_its_bootstrap_by_its_length() {
     assert_eq!((d.ret, d.discount), (0.0, 1.0));
 }
 
-#[test]
-fn training_logs_every_episode_and_is_the_same_run_for_the_same_seed() {
+fn trained(algo: &str, seed: u64, dir: &std::path::Path) -> Trained {
     let c = config(&[
+        &format!("lab.algo=\"{algo}\""),
         "lab.option_dqn.envs=2",
-        "lab.option_dqn.learning_starts=64",
+        "lab.option_dqn.learning_starts=32",
         "lab.option_dqn.batch_size=16",
         "lab.option_dqn.hidden=[16]",
     ]);
     let spec = uavnes_lab::env_spec(&c);
-    let dir = std::env::temp_dir().join(format!("uavnes-option-dqn-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let run = |seed: u64, name: &str| {
-        let path = dir.join(name);
-        let mut seen = Vec::new();
-        let t = train(&c, &spec, seed, 3, &path, |k, _| seen.push(k)).unwrap();
-        assert_eq!(seen, [1, 2, 3]);
-        let rows = uavnes_learner::train::metrics::read_metrics(&path).unwrap();
-        assert_eq!(rows.len(), 3);
-        assert!(t.updates > 0, "learning started within 3 episodes");
-        t
-    };
-    let (a, b, other) = (run(5, "a.csv"), run(5, "b.csv"), run(6, "c.csv"));
-    assert_eq!(a.updates, b.updates);
-    assert_eq!(a.policy.q.params(), b.policy.q.params());
-    assert_ne!(a.policy.q.params(), other.policy.q.params());
-    std::fs::remove_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{algo}-{seed}-{}.csv", std::process::id()));
+    let mut seen = Vec::new();
+    let progress = |k, _: &_| seen.push(k);
+    let t = match algo {
+        "option_dqn" => uavnes_lab::option_dqn::train(&c, &spec, seed, 3, &path, progress),
+        _ => uavnes_lab::option_vdn::train(&c, &spec, seed, 3, &path, progress),
+    }
+    .unwrap();
+    assert_eq!(seen, [1, 2, 3]);
+    let rows = uavnes_learner::train::metrics::read_metrics(&path).unwrap();
+    assert_eq!(rows.len(), 3);
+    assert!(t.updates > 0, "{algo}: learning started within 3 episodes");
+    std::fs::remove_file(&path).unwrap();
+    t
+}
+
+#[test]
+fn training_logs_every_episode_and_is_the_same_run_for_the_same_seed() {
+    let dir = std::env::temp_dir();
+    for algo in ["option_dqn", "option_vdn"] {
+        let (a, b, other) = (
+            trained(algo, 5, &dir),
+            trained(algo, 5, &dir),
+            trained(algo, 6, &dir),
+        );
+        assert_eq!(a.updates, b.updates, "{algo}");
+        assert_eq!(a.policy.q.params(), b.policy.q.params(), "{algo}");
+        assert_ne!(a.policy.q.params(), other.policy.q.params(), "{algo}");
+        assert_eq!(a.policy.name(), algo);
+    }
 }
