@@ -59,6 +59,7 @@ pub struct OptionDqnConfig {
     pub power_fraction: f64,
     pub envs: usize,
     pub grad_clip: f64,
+    pub mask_active_cells: bool,
 }
 
 /// The learners `lab.algo` names.

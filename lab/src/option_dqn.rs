@@ -17,11 +17,13 @@
 use crate::config::{LabConfig, OptionDqnConfig};
 use rand::{Rng, SeedableRng};
 use std::io;
+use std::ops::Range;
 use std::path::Path;
 use std::time::Instant;
 use uavnes_actor::rollout::train_episode_seed;
 use uavnes_envsim::evaluation::EpisodeAccumulator;
 use uavnes_envsim::layout::{Layout, Xy};
+use uavnes_envsim::observation::CellStates;
 use uavnes_envsim::{Action, Env, EnvSpec, Policy};
 use uavnes_learner::maddpg::UpdateStats;
 use uavnes_learner::optim::{Adam, clip_grad_norm};
@@ -70,6 +72,16 @@ impl Targets {
 
     fn stay(&self) -> usize {
         self.centres_xy_m.len() + 1
+    }
+
+    /// Whether choice `a` is open to a UAV whose o_i is `o_i`: with `mask` (the range of o_i's
+    /// cell states), an active cell's centre is not (its users need no UAV); the centroid and
+    /// stay always are.
+    pub fn available(&self, mask: &Option<Range<usize>>, o_i: &[f32], a: usize) -> bool {
+        match mask {
+            Some(r) if a < self.centres_xy_m.len() => !CellStates::active(&o_i[r.clone()], a),
+            _ => true,
+        }
     }
 
     /// Where choice `a` sends UAV `i` of `env` now.
@@ -154,6 +166,9 @@ pub struct OptionPolicy {
     /// ε of ε-greedy (0 in evaluation).
     pub epsilon: f64,
     name: &'static str,
+    /// The cell states' range in o_i when active cells are masked (`mask_active_cells`).
+    mask: Option<Range<usize>>,
+    masked: bool,
     rng: StreamRng,
     flights: Vec<Option<Flight>>,
     obs: Vec<f32>,
@@ -174,6 +189,8 @@ impl OptionPolicy {
             fixed_steps: None,
             epsilon: 0.0,
             name: NAME,
+            mask: None,
+            masked: o.mask_active_cells,
             rng: StreamRng::seed_from_u64(0),
             flights: Vec::new(),
             obs: Vec::new(),
@@ -184,12 +201,18 @@ impl OptionPolicy {
 
     /// ε-greedy over Q(o_i, ·): a new decision for UAV `i`, whose o_i is `self.obs`.
     fn choose(&mut self) -> usize {
+        let open = |a: usize| self.targets.available(&self.mask, &self.obs, a);
         if self.epsilon > 0.0 && self.rng.random::<f64>() < self.epsilon {
-            return self.rng.random_range(0..self.targets.len());
+            let n_open = (0..self.targets.len()).filter(|&a| open(a)).count();
+            let k = self.rng.random_range(0..n_open);
+            return (0..self.targets.len())
+                .filter(|&a| open(a))
+                .nth(k)
+                .expect("k < n_open");
         }
         self.q
             .forward_one(&self.obs, &mut self.scratch, &mut self.q_values);
-        argmax(&self.q_values)
+        argmax_where(&self.q_values, open)
     }
 
     /// Starts decision `choice` for UAV `i`.
@@ -242,14 +265,15 @@ impl OptionPolicy {
     }
 }
 
-fn argmax(v: &[f32]) -> usize {
-    let mut best = 0;
+/// The first index of the largest value among those `open` allows (at least one must be).
+fn argmax_where(v: &[f32], open: impl Fn(usize) -> bool) -> usize {
+    let mut best = None;
     for (k, &x) in v.iter().enumerate() {
-        if x > v[best] {
-            best = k;
+        if open(k) && best.is_none_or(|b: usize| x > v[b]) {
+            best = Some(k);
         }
     }
-    best
+    best.expect("an open choice")
 }
 
 impl Policy for OptionPolicy {
@@ -261,6 +285,12 @@ impl Policy for OptionPolicy {
         self.rng = StreamRng::seed_from_u64(seed);
         self.flights.clear();
         self.flights.resize(env.dims.n_uavs, None);
+        self.mask = self.masked.then(|| {
+            env.spec()
+                .obs
+                .range(CellStates::NAME)
+                .expect("o_i has the cell states")
+        });
         self.obs.resize(env.dims.obs, 0.0);
     }
 
@@ -377,12 +407,21 @@ pub(crate) struct Learner {
     d_out: Vec<f32>,
     grad: Vec<f32>,
     cache: Cache,
+    targets: Targets,
+    mask: Option<Range<usize>>,
 }
 
 impl Learner {
-    pub(crate) fn new(q: Mlp, o: &OptionDqnConfig) -> Learner {
+    pub(crate) fn new(
+        q: Mlp,
+        o: &OptionDqnConfig,
+        targets: Targets,
+        mask: Option<Range<usize>>,
+    ) -> Learner {
         let n = q.n_params();
         Learner {
+            targets,
+            mask,
             target: q.clone(),
             adam: Adam::new(n, o.lr as f32),
             grad_clip: o.grad_clip as f32,
@@ -417,8 +456,13 @@ impl Learner {
         // a* = argmax_a Q(o', a) by the online net, valued by the target net.
         let online_next = self.online.forward(&self.x_next, b * n, &mut self.cache);
         self.picked.clear();
-        self.picked
-            .extend(online_next.chunks_exact(n_a).map(argmax));
+        let (targets, mask) = (&self.targets, &self.mask);
+        self.picked.extend(
+            online_next
+                .chunks_exact(n_a)
+                .zip(self.x_next.chunks_exact(replay.obs_dim))
+                .map(|(q, o)| argmax_where(q, |a| targets.available(mask, o, a))),
+        );
         let target_next = self.target.forward(&self.x_next, b * n, &mut self.cache);
         self.y.clear();
         for (r, &k) in rows.iter().enumerate() {
@@ -607,7 +651,12 @@ pub(crate) fn run(
         },
         &mut init,
     );
-    let mut learner = Learner::new(q.clone(), &o);
+    let mask = o.mask_active_cells.then(|| {
+        spec.obs
+            .range(CellStates::NAME)
+            .expect("o_i has the cell states")
+    });
+    let mut learner = Learner::new(q.clone(), &o, Targets::new(c), mask);
     let mut policies: Vec<OptionPolicy> = (0..o.envs)
         .map(|_| {
             let mut p = OptionPolicy::new(c, &o, q.clone());

@@ -223,3 +223,46 @@ fn training_logs_every_episode_and_is_the_same_run_for_the_same_seed() {
         assert_eq!(a.policy.name(), algo);
     }
 }
+
+#[test]
+fn with_the_mask_no_choice_is_an_active_cell_greedy_or_exploring() {
+    let c = config(&["lab.option_dqn.mask_active_cells=true"]);
+    let spec = uavnes_lab::env_spec(&c);
+    let cells = spec.obs.range("cell_states").unwrap();
+    let mut env = Env::with_spec(&c, &spec);
+    let o = LabConfig::of(&c).option_dqn;
+    let targets = Targets::new(&c);
+    let n = env.dims.n_uavs;
+    let mut actions = vec![Action::default(); n];
+    let mut active_offered = 0;
+    for (seed, epsilon) in [(1, 0.0), (2, 1.0), (3, 0.5)] {
+        // A random Q-network: unmasked, its greedy choice would often be an active cell.
+        let q = Mlp::new(
+            MlpShape {
+                sizes: vec![env.dims.obs, 8, targets.len()],
+                head: Head::Linear,
+            },
+            &mut rng(seed, Stream::Init, 0),
+        );
+        let mut p = OptionPolicy::new(&c, &o, q);
+        env.reset(seed);
+        p.reset(&env, seed);
+        p.epsilon = epsilon;
+        for _ in 0..100 {
+            let mut seen = vec![None; n];
+            p.act_with(&env, &mut actions, |i, _, o_i| seen[i] = Some(o_i.to_vec()));
+            for (i, o_i) in seen.iter().enumerate() {
+                let Some(o_i) = o_i else { continue };
+                let a = p.choice(i).unwrap();
+                let states = &o_i[cells.clone()];
+                active_offered += states.iter().filter(|&&s| s == 1.0).count();
+                assert!(
+                    a >= states.len() || states[a] != 1.0,
+                    "chose active cell {a}"
+                );
+            }
+            env.step(&actions);
+        }
+    }
+    assert!(active_offered > 0, "some cells were active");
+}
