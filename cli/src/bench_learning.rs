@@ -127,9 +127,15 @@ fn mean_ci(m: &MeanCi, scale: f64, digits: usize) -> String {
 /// The protocol's table as text.
 pub fn table(rows: &[PolicyRow], seeds: &[SeedResult]) -> String {
     let mut s = String::new();
+    let w = rows
+        .iter()
+        .map(|r| r.policy.len())
+        .max()
+        .unwrap_or(0)
+        .max(8);
     let _ = writeln!(
         s,
-        "{:<8} {:>14} {:>14} {:>17} {:>17} {:>12} {:>8} {:>9} {:>8}",
+        "{:<w$} {:>14} {:>14} {:>17} {:>17} {:>12} {:>8} {:>9} {:>8}",
         "policy",
         "coverage %",
         "vs KNN (pts)",
@@ -143,7 +149,7 @@ pub fn table(rows: &[PolicyRow], seeds: &[SeedResult]) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<8} {:>14} {:>14} {:>17} {:>17} {:>12} {:>8} {:>9} {:>8}",
+            "{:<w$} {:>14} {:>14} {:>17} {:>17} {:>12} {:>8} {:>9} {:>8}",
             r.policy,
             mean_ci(&r.coverage, 100.0, 1),
             mean_ci(&r.coverage_vs_reference, 100.0, 1),
@@ -179,7 +185,8 @@ pub fn table(rows: &[PolicyRow], seeds: &[SeedResult]) -> String {
     let _ = writeln!(s, "per seed: coverage % of each policy, training s");
     for r in seeds {
         let _ = write!(s, "  seed {:<4}", r.seed);
-        for p in &r.summaries {
+        // All-Cell-ON leaves no user to cover: it has no coverage.
+        for p in r.summaries.iter().filter(|p| p.coverage.mean.is_finite()) {
             let _ = write!(s, " {} {:.1}", p.policy, 100.0 * p.coverage.mean);
         }
         let _ = writeln!(s, "  ({:.0} s)", r.train_s);
@@ -449,26 +456,4 @@ fn write_outputs(
     println!("wrote {0}/learning.json, {0}/learning.csv", out.display());
     crate::report::print_figures(&figures);
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn seeds_parse_as_ranges_and_lists_and_bad_ones_are_named() {
-        assert_eq!(parse_seeds("1-7").unwrap(), vec![1, 2, 3, 4, 5, 6, 7]);
-        assert_eq!(parse_seeds("1-3,9").unwrap(), vec![1, 2, 3, 9]);
-        assert_eq!(parse_seeds("4").unwrap(), vec![4]);
-        for (bad, says) in [
-            ("3-1", "empty"),
-            ("1,x", "`x`"),
-            ("1-3,2", "twice"),
-            ("0-5000", "over 1 000"),
-            ("", "``"),
-        ] {
-            let e = parse_seeds(bad).unwrap_err().to_string();
-            assert!(e.contains(says), "{bad}: {e}");
-        }
-    }
 }

@@ -8,4 +8,5 @@ mod faults;
 mod figures;
 mod harness;
 mod multiprocess;
+mod protocol;
 mod reproducible;

@@ -3,6 +3,7 @@
 //! and presets, and that its observation parts allocate nothing.
 
 mod afterstate;
+mod afterstate_map;
 mod claim;
 mod climb;
 mod common;
@@ -13,3 +14,4 @@ mod offset_code;
 mod option_dqn;
 mod presets;
 mod shaping;
+mod shaping_potential;
