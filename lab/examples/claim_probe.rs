@@ -8,7 +8,7 @@
 //! action gradients line up with the target. docs/experiments.md, "What the critics say
 //! about a step towards the target", has the numbers.
 //!
-//! `cargo run --release -p uavnes-lab --example claim_probe RUN_DIR [EPISODES]`
+//! `cargo run --release -p uavnes-lab --features probes --example claim_probe RUN_DIR [EPISODES]`
 //! (default 10).
 
 mod probe;

@@ -7,7 +7,7 @@
 //! states; 50 % is a coin. docs/experiments.md, "Do the critics' gradients point the right
 //! way?", has the numbers.
 //!
-//! `cargo run --release -p uavnes-lab --example critic_probe RUN_DIR [EPISODES [DELTA]]`
+//! `cargo run --release -p uavnes-lab --features probes --example critic_probe RUN_DIR [EPISODES [DELTA]]`
 //! (defaults 10 and 0.3; the critics must read the joint observations, the default).
 
 mod probe;

@@ -8,7 +8,7 @@
 //! the same episodes. docs/experiments.md ("What Greedy knows", "Causal planners") has the
 //! numbers.
 //!
-//! `cargo run --release -p uavnes-lab --example greedy_information [EPISODES [SEED [KEY=VALUE…]]]`
+//! `cargo run --release -p uavnes-lab --features probes --example greedy_information [EPISODES [SEED [KEY=VALUE…]]]`
 //! (default 15 and evaluation seed 1: the main job's evaluation episodes).
 
 use rand::SeedableRng;

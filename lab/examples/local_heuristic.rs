@@ -4,7 +4,7 @@
 //! sleeping-cell user; and the claim and climb teachers T(o_i) alone. docs/experiments.md has the
 //! numbers.
 //!
-//! `cargo run --release -p uavnes-lab --example local_heuristic [EPISODES [SEED [KEY=VALUE…]]]`
+//! `cargo run --release -p uavnes-lab --features probes --example local_heuristic [EPISODES [SEED [KEY=VALUE…]]]`
 //! (default 15 and evaluation seed 1: the main job's evaluation episodes; `train --seed S`
 //! evaluates at seed S; KEY=VALUE as `--set` gives another scenario).
 

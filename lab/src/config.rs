@@ -24,11 +24,27 @@ pub struct LabConfig {
     pub shaping_margin: f64,
     /// Critics read the afterstate ([`crate::afterstate::Afterstate`]).
     pub critic_afterstate: bool,
-    /// The learner: `maddpg` (the core's), `option_dqn` ([`crate::option_dqn`]) or
-    /// `option_vdn` ([`crate::option_vdn`]).
+    /// The learner: `maddpg` (the core's), `option_dqn` ([`crate::option_dqn`]),
+    /// `option_vdn` ([`crate::option_vdn`]) or `option_mappo` ([`crate::option_mappo`]).
     pub algo: String,
     pub option_dqn: OptionDqnConfig,
     pub option_vdn: OptionVdnConfig,
+    pub option_mappo: OptionMappoConfig,
+}
+
+/// The hyperparameters of [`crate::option_mappo`] beyond the option settings of
+/// `[lab.option_dqn]` it shares (targets, controller, mask, environments, gradient clip).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptionMappoConfig {
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub lr: f64,
+    pub hidden: Vec<usize>,
+    pub epochs: usize,
+    pub minibatches: usize,
+    pub clip: f64,
+    pub entropy: f64,
 }
 
 /// What [`crate::option_vdn`] adds to `[lab.option_dqn]`, whose settings it shares.
@@ -63,7 +79,7 @@ pub struct OptionDqnConfig {
 }
 
 /// The learners `lab.algo` names.
-pub const ALGOS: [&str; 3] = ["maddpg", "option_dqn", "option_vdn"];
+pub const ALGOS: [&str; 4] = ["maddpg", "option_dqn", "option_vdn", "option_mappo"];
 
 /// `defaults.toml`: the lab's table with every option at its default.
 pub const DEFAULTS: &str = include_str!("defaults.toml");
@@ -237,6 +253,41 @@ pub fn validate(c: &Config) -> Vec<FieldError> {
     if o.hidden.is_empty() || o.hidden.iter().any(|&h| h == 0 || h > 4096) {
         push(
             "option_dqn.hidden",
+            inconsistent("needs one or more widths in 1..=4096"),
+        );
+    }
+    let m = &lab.option_mappo;
+    for (field, ok, value) in [
+        ("gamma", unit(m.gamma) && m.gamma < 1.0, m.gamma),
+        ("gae_lambda", unit(m.gae_lambda), m.gae_lambda),
+        ("lr", m.lr.is_finite() && m.lr > 0.0 && m.lr < 1.0, m.lr),
+        (
+            "clip",
+            m.clip.is_finite() && m.clip > 0.0 && m.clip < 1.0,
+            m.clip,
+        ),
+        (
+            "entropy",
+            m.entropy.is_finite() && (0.0..=1.0).contains(&m.entropy),
+            m.entropy,
+        ),
+        ("epochs", (1..=100).contains(&m.epochs), m.epochs as f64),
+        (
+            "minibatches",
+            (1..=1024).contains(&m.minibatches),
+            m.minibatches as f64,
+        ),
+    ] {
+        if !ok {
+            push(
+                &format!("option_mappo.{field}"),
+                inconsistent(&format!("{value} is out of its range (defaults.toml)")),
+            );
+        }
+    }
+    if m.hidden.is_empty() || m.hidden.iter().any(|&h| h == 0 || h > 4096) {
+        push(
+            "option_mappo.hidden",
             inconsistent("needs one or more widths in 1..=4096"),
         );
     }

@@ -8,7 +8,8 @@
 //! - a critic input ([`afterstate::AfterstateInput`]);
 //! - an actor-loss term ([`teacher::TeacherTerm`]);
 //! - learners of its own, selected by `lab.algo`: target choice with temporal abstraction
-//!   ([`option_dqn`]) and value decomposition over those choices ([`option_vdn`]);
+//!   ([`option_dqn`]), value decomposition over those choices ([`option_vdn`]) and MAPPO over
+//!   them ([`option_mappo`]);
 //! - its own config table `[lab]` and the presets `teacher` and `climb` ([`config`]).
 //!
 //! The `uavnes` binary links it with its `lab` feature; [`EXTENSIONS`] is what it passes on.
@@ -21,6 +22,7 @@ pub mod claim;
 pub mod climb;
 pub mod config;
 pub mod option_dqn;
+pub mod option_mappo;
 pub mod option_vdn;
 pub mod shaping;
 pub mod teacher;
@@ -68,6 +70,20 @@ pub fn algo(c: &Config) -> Option<Algo> {
             name: option_vdn::NAME,
             train: |run| {
                 let t = option_vdn::train(
+                    run.config,
+                    run.env,
+                    run.seed,
+                    run.episodes,
+                    run.metrics_csv,
+                    &mut *run.progress,
+                )?;
+                Ok(Box::new(t.policy))
+            },
+        }),
+        option_mappo::NAME => Some(Algo {
+            name: option_mappo::NAME,
+            train: |run| {
+                let t = option_mappo::train(
                     run.config,
                     run.env,
                     run.seed,

@@ -163,8 +163,8 @@ pub struct OptionPolicy {
     /// Every decision lasts this many steps, arrived or not (all UAVs decide together);
     /// `None`: a flight ends on arrival, a stay after `stay_steps`.
     pub fixed_steps: Option<u32>,
-    /// ε of ε-greedy (0 in evaluation).
-    pub epsilon: f64,
+    /// How decisions are drawn from the network's scores (greedy in evaluation).
+    pub draw: Draw,
     name: &'static str,
     /// The cell states' range in o_i when active cells are masked (`mask_active_cells`).
     mask: Option<Range<usize>>,
@@ -187,7 +187,7 @@ impl OptionPolicy {
             max_option_steps: o.max_option_steps,
             stay_steps: o.stay_steps,
             fixed_steps: None,
-            epsilon: 0.0,
+            draw: Draw::Greedy,
             name: NAME,
             mask: None,
             masked: o.mask_active_cells,
@@ -199,10 +199,14 @@ impl OptionPolicy {
         }
     }
 
-    /// ε-greedy over Q(o_i, ·): a new decision for UAV `i`, whose o_i is `self.obs`.
+    /// A new decision for UAV `i`, whose o_i is `self.obs`, drawn by `self.draw` among the open
+    /// choices.
     fn choose(&mut self) -> usize {
         let open = |a: usize| self.targets.available(&self.mask, &self.obs, a);
-        if self.epsilon > 0.0 && self.rng.random::<f64>() < self.epsilon {
+        if let Draw::EpsilonGreedy(eps) = self.draw
+            && eps > 0.0
+            && self.rng.random::<f64>() < eps
+        {
             let n_open = (0..self.targets.len()).filter(|&a| open(a)).count();
             let k = self.rng.random_range(0..n_open);
             return (0..self.targets.len())
@@ -212,6 +216,10 @@ impl OptionPolicy {
         }
         self.q
             .forward_one(&self.obs, &mut self.scratch, &mut self.q_values);
+        if let Draw::Softmax = self.draw {
+            let u = self.rng.random::<f64>();
+            return sample_softmax(&self.q_values, open, u);
+        }
         argmax_where(&self.q_values, open)
     }
 
@@ -263,6 +271,57 @@ impl OptionPolicy {
     pub fn choice(&self, i: usize) -> Option<usize> {
         self.flights.get(i).copied().flatten().map(|f| f.choice)
     }
+}
+
+/// How a policy draws a decision from its network's scores over the open choices.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Draw {
+    /// The highest score (evaluation).
+    Greedy,
+    /// A uniform open choice with probability ε, else the highest score (DQN's exploration).
+    EpsilonGreedy(f64),
+    /// From softmax(scores) over the open choices (an on-policy learner's, the scores logits).
+    Softmax,
+}
+
+/// softmax(v) over the indices `open` allows, by log-sum-exp; closed ones get probability 0.
+pub fn softmax_where(v: &[f32], open: impl Fn(usize) -> bool, out: &mut [f32]) {
+    let max = (0..v.len())
+        .filter(|&a| open(a))
+        .map(|a| v[a])
+        .fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for (a, p) in out.iter_mut().enumerate() {
+        *p = if open(a) { (v[a] - max).exp() } else { 0.0 };
+        sum += *p;
+    }
+    out.iter_mut().for_each(|p| *p /= sum);
+}
+
+/// The open index whose cumulative softmax probability first exceeds `u` ∈ [0, 1).
+fn sample_softmax(v: &[f32], open: impl Fn(usize) -> bool, u: f64) -> usize {
+    let max = (0..v.len())
+        .filter(|&a| open(a))
+        .map(|a| v[a])
+        .fold(f32::NEG_INFINITY, f32::max);
+    let w = |a: usize| {
+        if open(a) {
+            f64::from(v[a] - max).exp()
+        } else {
+            0.0
+        }
+    };
+    let total: f64 = (0..v.len()).map(w).sum();
+    let mut acc = 0.0;
+    let mut last = 0;
+    for a in (0..v.len()).filter(|&a| open(a)) {
+        acc += w(a) / total;
+        last = a;
+        if u < acc {
+            return a;
+        }
+    }
+    last
 }
 
 /// The first index of the largest value among those `open` allows (at least one must be).
@@ -685,7 +744,7 @@ pub(crate) fn run(
     while finished < episodes {
         for e in 0..o.envs {
             let (env, p) = (&mut envs[e], &mut policies[e]);
-            p.epsilon = epsilon_at(&o, finished, episodes);
+            p.draw = Draw::EpsilonGreedy(epsilon_at(&o, finished, episodes));
             p.act_with(env, &mut actions, |i, previous, o_i| {
                 rows += credit.decided(e, i, previous, o_i, &mut replay);
             });

@@ -69,13 +69,15 @@ fn every_invalid_lab_option_is_refused_by_name() {
             "lab.option_dqn.hidden=[]",
             "lab.option_dqn.eps_end=2",
             "lab.option_vdn.decision_steps=0",
+            "lab.option_mappo.clip=0",
         ]),
         [
             "lab.option_dqn.gamma",
             "lab.option_dqn.eps_end",
             "lab.option_dqn.max_option_steps",
             "lab.option_vdn.decision_steps",
-            "lab.option_dqn.hidden"
+            "lab.option_dqn.hidden",
+            "lab.option_mappo.clip"
         ]
     );
     let climb = uavnes_lab::config_builder()

@@ -1,11 +1,13 @@
-//! Target choice with temporal abstraction (`lab.algo = "option_dqn"`, and `option_vdn` over
-//! the same choices): the targets, the controller that flies to them and stops, when a decision
+//! Target choice with temporal abstraction (`lab.algo = "option_dqn"`, and `option_vdn` and
+//! `option_mappo` over the same choices): the targets, the controller that flies to them and stops, when a decision
 //! ends, the option's discounted return, and training runs that are reproducible and log every
 //! episode.
 
 use uavnes_envsim::{Action, Env, Policy};
 use uavnes_lab::LabConfig;
-use uavnes_lab::option_dqn::{OptionPolicy, OptionReturn, Targets, Trained, cell_centre_xy_m};
+use uavnes_lab::option_dqn::{
+    Draw, OptionPolicy, OptionReturn, Targets, Trained, cell_centre_xy_m,
+};
 use uavnes_shared::Config;
 use uavnes_shared::nn::{Head, Mlp, MlpShape};
 use uavnes_shared::streams::{Stream, rng};
@@ -197,6 +199,7 @@ fn trained(algo: &str, seed: u64, dir: &std::path::Path) -> Trained {
     let progress = |k, _: &_| seen.push(k);
     let t = match algo {
         "option_dqn" => uavnes_lab::option_dqn::train(&c, &spec, seed, 3, &path, progress),
+        "option_mappo" => uavnes_lab::option_mappo::train(&c, &spec, seed, 3, &path, progress),
         _ => uavnes_lab::option_vdn::train(&c, &spec, seed, 3, &path, progress),
     }
     .unwrap();
@@ -208,10 +211,29 @@ fn trained(algo: &str, seed: u64, dir: &std::path::Path) -> Trained {
     t
 }
 
+/// SMDP GAE: each decision's δ discounts its bootstrap by its own γ^τ, and the advantage of the
+/// next decision by γ^τ·λ; the last bootstraps from the value at the time limit.
+#[test]
+fn gae_over_decisions_of_different_lengths_discounts_each_by_its_own_gamma_tau() {
+    use uavnes_lab::option_mappo::gae;
+    // Two decisions: R = 1 over τ = 1 (γ^τ = 0.5), R = 2 over τ = 2 (γ^τ = 0.25).
+    let (ret, disc) = ([1.0, 2.0], [0.5, 0.25]);
+    let values = [0.5f32, 1.0, 4.0];
+    let a = gae(&ret, &disc, &values, 0.5);
+    let d1 = 2.0 + 0.25 * 4.0 - 1.0;
+    let d0 = 1.0 + 0.5 * 1.0 - 0.5;
+    assert_eq!(a[1], (d1 as f32, (d1 + 1.0) as f32));
+    let a0 = d0 + 0.5 * 0.5 * d1;
+    assert_eq!(a[0], (a0 as f32, (a0 + 0.5) as f32));
+    // λ = 1 with γ^τ = 1: the advantage is the undiscounted return to go minus V.
+    let a = gae(&[1.0, 1.0, 1.0], &[1.0; 3], &[0.0, 0.0, 0.0, 2.0], 1.0);
+    assert_eq!(a.iter().map(|x| x.1).collect::<Vec<_>>(), [5.0, 4.0, 3.0]);
+}
+
 #[test]
 fn training_logs_every_episode_and_is_the_same_run_for_the_same_seed() {
     let dir = std::env::temp_dir();
-    for algo in ["option_dqn", "option_vdn"] {
+    for algo in ["option_dqn", "option_vdn", "option_mappo"] {
         let (a, b, other) = (
             trained(algo, 5, &dir),
             trained(algo, 5, &dir),
@@ -247,7 +269,7 @@ fn with_the_mask_no_choice_is_an_active_cell_greedy_or_exploring() {
         let mut p = OptionPolicy::new(&c, &o, q);
         env.reset(seed);
         p.reset(&env, seed);
-        p.epsilon = epsilon;
+        p.draw = Draw::EpsilonGreedy(epsilon);
         for _ in 0..100 {
             let mut seen = vec![None; n];
             p.act_with(&env, &mut actions, |i, _, o_i| seen[i] = Some(o_i.to_vec()));
