@@ -864,12 +864,14 @@ fn killed_learner_does_not_hang_the_actor() {
     for _ in 0..2 {
         assert!(tx.send_rows(&[1.0; 8], 0, &none).unwrap().delivered);
     }
+    // t0 before the killer starts its 150 ms: a send that waited for the kill has waited that
+    // long (taken after the spawn, t0 could trail the killer's sleep by a little).
+    let t0 = Instant::now();
     let killer = thread::spawn(move || {
         thread::sleep(Duration::from_millis(150));
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
     });
-    let t0 = Instant::now();
     let out = tx.send_rows(&[1.0; 8], 0, &none).unwrap();
     let waited = t0.elapsed();
     killer.join().unwrap();
