@@ -39,6 +39,7 @@ use uavnes_envsim::layout::Layout;
 use uavnes_envsim::observation::{OffsetCode, UserSlots};
 use uavnes_learner::actor_loss::ActorLossTerm;
 use uavnes_learner::extensions::{Algo, Extensions, LearnerParts, paper_parts};
+use uavnes_learner::train::checkpoint::save_networks;
 use uavnes_shared::{Config, RowLayout};
 
 /// The lab's seams, for the binary's `lab` feature.
@@ -63,6 +64,7 @@ pub fn algo(c: &Config) -> Option<Algo> {
                     run.metrics_csv,
                     &mut *run.progress,
                 )?;
+                save_networks(run.weights, &[("policy", &t.policy.q)])?;
                 Ok(Box::new(t.policy))
             },
         }),
@@ -77,6 +79,7 @@ pub fn algo(c: &Config) -> Option<Algo> {
                     run.metrics_csv,
                     &mut *run.progress,
                 )?;
+                save_networks(run.weights, &[("policy", &t.policy.q)])?;
                 Ok(Box::new(t.policy))
             },
         }),
@@ -91,6 +94,7 @@ pub fn algo(c: &Config) -> Option<Algo> {
                     run.metrics_csv,
                     &mut *run.progress,
                 )?;
+                save_networks(run.weights, &[("policy", &t.policy.q)])?;
                 Ok(Box::new(t.policy))
             },
         }),

@@ -47,6 +47,8 @@ pub struct AlgoRun<'a> {
     pub seed: u64,
     pub episodes: u64,
     pub metrics_csv: &'a Path,
+    /// Where the trained networks go (`checkpoint::save_networks`, PyTorch-readable).
+    pub weights: &'a Path,
     /// Called after each finished episode with the episodes so far and the running totals.
     pub progress: &'a mut dyn FnMut(u64, &Totals),
 }

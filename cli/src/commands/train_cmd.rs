@@ -206,18 +206,21 @@ fn train_algo(
         }
     };
     let metrics = run_dir.join("metrics.csv");
+    let weights = run_dir.join("policy.safetensors");
     let mut policy = (algo.train)(&mut uavnes_learner::extensions::AlgoRun {
         config,
         env: &spec.env,
         seed,
         episodes,
         metrics_csv: &metrics,
+        weights: &weights,
         progress: &mut progress,
     })
     .with_context(|| format!("training {}", algo.name))?;
     println!(
-        "trained {episodes} episodes in {:.1} s",
-        t0.elapsed().as_secs_f64()
+        "trained {episodes} episodes in {:.1} s; weights in {}",
+        t0.elapsed().as_secs_f64(),
+        weights.display()
     );
     let n = args.eval_episodes.unwrap_or(config.train.eval_episodes);
     if n > 0 {

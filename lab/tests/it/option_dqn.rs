@@ -288,3 +288,51 @@ fn with_the_mask_no_choice_is_an_active_cell_greedy_or_exploring() {
     }
     assert!(active_offered > 0, "some cells were active");
 }
+
+/// Through the seam `train --algo` uses: each name selects its learner, whose policy carries
+/// the name, and the trained network is left as safetensors in PyTorch's `nn.Linear` layout.
+#[test]
+fn each_option_learner_is_selected_by_name_and_leaves_its_network_as_safetensors() {
+    let dir = std::env::temp_dir().join(format!("uavnes-algo-seam-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["option_dqn", "option_vdn", "option_mappo"] {
+        let c = config(&[
+            &format!("lab.algo=\"{name}\""),
+            "lab.option_dqn.envs=1",
+            "lab.option_dqn.hidden=[8]",
+            "lab.option_mappo.hidden=[8]",
+        ]);
+        let algo = uavnes_lab::algo(&c).expect("a lab learner");
+        assert_eq!(algo.name, name);
+        let (metrics, weights) = (dir.join("metrics.csv"), dir.join("policy.safetensors"));
+        let spec = uavnes_lab::env_spec(&c);
+        let mut progress = |_: u64, _: &_| {};
+        let policy = (algo.train)(&mut uavnes_learner::extensions::AlgoRun {
+            config: &c,
+            env: &spec,
+            seed: 1,
+            episodes: 1,
+            metrics_csv: &metrics,
+            weights: &weights,
+            progress: &mut progress,
+        })
+        .unwrap();
+        assert_eq!(policy.name(), name);
+        let bytes = std::fs::read(&weights).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let obs = spec.obs.len();
+        let choices = Targets::new(&c).len();
+        assert_eq!(
+            header["policy.0.weight"]["shape"],
+            serde_json::json!([8, obs])
+        );
+        assert_eq!(
+            header["policy.1.weight"]["shape"],
+            serde_json::json!([choices, 8])
+        );
+        assert_eq!(header["policy.1.bias"]["dtype"], "F32");
+    }
+    assert!(uavnes_lab::algo(&config(&["lab.algo=\"maddpg\""])).is_none());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

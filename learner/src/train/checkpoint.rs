@@ -185,13 +185,8 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
     }
 }
 
-pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
-    let m = &learner.maddpg;
-    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (i, (a, c)) in m.actors.iter().zip(&m.critics).enumerate() {
-        trained_tensors(&format!("agents.{i}"), "actor", a, &mut tensors);
-        trained_tensors(&format!("agents.{i}"), "critic", c, &mut tensors);
-    }
+/// Safetensors bytes of (name, shape, little-endian f32 bytes) entries.
+fn serialize(tensors: &[(String, Vec<usize>, Vec<u8>)]) -> std::io::Result<Vec<u8>> {
     let views: Vec<(String, TensorView<'_>)> = tensors
         .iter()
         .map(|(n, s, b)| {
@@ -201,7 +196,28 @@ pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
             )
         })
         .collect();
-    let blob = safetensors::serialize(views, None).map_err(std::io::Error::other)?;
+    safetensors::serialize(views, None).map_err(std::io::Error::other)
+}
+
+/// A trained policy's networks alone, as `<name>.<layer>.weight` / `.bias` (PyTorch's
+/// `nn.Linear` layout, out × in), written to `path` durably: what a learner other than MADDPG
+/// leaves in its run directory.
+pub fn save_networks(path: &Path, nets: &[(&str, &Mlp)]) -> std::io::Result<()> {
+    let mut tensors = Vec::new();
+    for (name, net) in nets {
+        net_tensors(name, net, &mut tensors);
+    }
+    write_synced(path, &serialize(&tensors)?)
+}
+
+pub fn save(run_dir: &Path, learner: &Learner) -> std::io::Result<()> {
+    let m = &learner.maddpg;
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (i, (a, c)) in m.actors.iter().zip(&m.critics).enumerate() {
+        trained_tensors(&format!("agents.{i}"), "actor", a, &mut tensors);
+        trained_tensors(&format!("agents.{i}"), "critic", c, &mut tensors);
+    }
+    let blob = serialize(&tensors)?;
     let state = State {
         format_version: FORMAT_VERSION,
         config_toml: learner.config.to_toml(),
