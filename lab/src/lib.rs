@@ -35,11 +35,13 @@ use climb::{Climb, ClimbPart};
 use std::sync::Arc;
 use teacher::{ClaimTeacher, TeacherTerm};
 use uavnes_envsim::EnvSpec;
+use uavnes_envsim::Policy;
 use uavnes_envsim::layout::Layout;
 use uavnes_envsim::observation::{OffsetCode, UserSlots};
 use uavnes_learner::actor_loss::ActorLossTerm;
-use uavnes_learner::extensions::{Algo, Extensions, LearnerParts, paper_parts};
+use uavnes_learner::extensions::{Algo, AlgoRun, Extensions, LearnerParts, paper_parts};
 use uavnes_learner::train::checkpoint::save_networks;
+use uavnes_learner::train::metrics::Totals;
 use uavnes_shared::{Config, RowLayout};
 
 /// The lab's seams, for the binary's `lab` feature.
@@ -50,56 +52,49 @@ pub const EXTENSIONS: Extensions = Extensions {
     algo,
 };
 
+/// How an option learner trains: config, spec, run seed, episodes, `metrics.csv`, progress.
+type TrainOptions = fn(
+    &Config,
+    &EnvSpec,
+    u64,
+    u64,
+    &std::path::Path,
+    &mut dyn FnMut(u64, &Totals),
+) -> std::io::Result<option_dqn::Trained>;
+
+/// What [`Algo::train`] is.
+type AlgoTrain = fn(&mut AlgoRun<'_>) -> std::io::Result<Box<dyn Policy>>;
+
+/// The lab's learners, by the name `lab.algo` gives them.
+const LEARNERS: [(&str, TrainOptions); 3] = [
+    (option_dqn::NAME, option_dqn::train),
+    (option_vdn::NAME, option_vdn::train),
+    (option_mappo::NAME, option_mappo::train),
+];
+
+/// Trains `LEARNERS[K]` for an [`AlgoRun`] and leaves its network in `run.weights`.
+fn train_learner<const K: usize>(run: &mut AlgoRun<'_>) -> std::io::Result<Box<dyn Policy>> {
+    let t = (LEARNERS[K].1)(
+        run.config,
+        run.env,
+        run.seed,
+        run.episodes,
+        run.metrics_csv,
+        &mut *run.progress,
+    )?;
+    save_networks(run.weights, &[("policy", &t.policy.q)])?;
+    Ok(Box::new(t.policy))
+}
+
 /// The learner `lab.algo` selects, when it is not MADDPG.
 pub fn algo(c: &Config) -> Option<Algo> {
-    match LabConfig::of(c).algo.as_str() {
-        option_dqn::NAME => Some(Algo {
-            name: option_dqn::NAME,
-            train: |run| {
-                let t = option_dqn::train(
-                    run.config,
-                    run.env,
-                    run.seed,
-                    run.episodes,
-                    run.metrics_csv,
-                    &mut *run.progress,
-                )?;
-                save_networks(run.weights, &[("policy", &t.policy.q)])?;
-                Ok(Box::new(t.policy))
-            },
-        }),
-        option_vdn::NAME => Some(Algo {
-            name: option_vdn::NAME,
-            train: |run| {
-                let t = option_vdn::train(
-                    run.config,
-                    run.env,
-                    run.seed,
-                    run.episodes,
-                    run.metrics_csv,
-                    &mut *run.progress,
-                )?;
-                save_networks(run.weights, &[("policy", &t.policy.q)])?;
-                Ok(Box::new(t.policy))
-            },
-        }),
-        option_mappo::NAME => Some(Algo {
-            name: option_mappo::NAME,
-            train: |run| {
-                let t = option_mappo::train(
-                    run.config,
-                    run.env,
-                    run.seed,
-                    run.episodes,
-                    run.metrics_csv,
-                    &mut *run.progress,
-                )?;
-                save_networks(run.weights, &[("policy", &t.policy.q)])?;
-                Ok(Box::new(t.policy))
-            },
-        }),
-        _ => None,
-    }
+    let name = LabConfig::of(c).algo;
+    let trains: [AlgoTrain; 3] = [train_learner::<0>, train_learner::<1>, train_learner::<2>];
+    LEARNERS
+        .iter()
+        .zip(trains)
+        .find(|((n, _), _)| *n == name)
+        .map(|(&(name, _), train)| Algo { name, train })
 }
 
 /// How the lab's o_i writes offsets: the paper's, or Δ/(‖Δ‖ + d₀).

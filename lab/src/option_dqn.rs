@@ -670,7 +670,7 @@ pub fn train(
     run_seed: u64,
     episodes: u64,
     metrics_csv: &Path,
-    progress: impl FnMut(u64, &Totals),
+    progress: &mut dyn FnMut(u64, &Totals),
 ) -> io::Result<Trained> {
     let o = LabConfig::of(c).option_dqn;
     let env = Env::with_spec(c, spec);
@@ -692,7 +692,7 @@ pub(crate) fn run(
     run_seed: u64,
     episodes: u64,
     metrics_csv: &Path,
-    mut progress: impl FnMut(u64, &Totals),
+    progress: &mut dyn FnMut(u64, &Totals),
     mut credit: impl Credit,
 ) -> io::Result<Trained> {
     let o = LabConfig::of(c).option_dqn;

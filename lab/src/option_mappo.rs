@@ -238,7 +238,7 @@ pub fn train(
     run_seed: u64,
     episodes: u64,
     metrics_csv: &Path,
-    mut progress: impl FnMut(u64, &Totals),
+    progress: &mut dyn FnMut(u64, &Totals),
 ) -> io::Result<Trained> {
     let lab = LabConfig::of(c);
     let (o, m) = (lab.option_dqn, lab.option_mappo);

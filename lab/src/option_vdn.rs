@@ -117,7 +117,7 @@ pub fn train(
     run_seed: u64,
     episodes: u64,
     metrics_csv: &Path,
-    progress: impl FnMut(u64, &Totals),
+    progress: &mut dyn FnMut(u64, &Totals),
 ) -> io::Result<Trained> {
     let lab = LabConfig::of(c);
     let env = Env::with_spec(c, spec);

@@ -196,7 +196,8 @@ fn trained(algo: &str, seed: u64, dir: &std::path::Path) -> Trained {
     let spec = uavnes_lab::env_spec(&c);
     let path = dir.join(format!("{algo}-{seed}-{}.csv", std::process::id()));
     let mut seen = Vec::new();
-    let progress = |k, _: &_| seen.push(k);
+    let mut push = |k, _: &_| seen.push(k);
+    let progress: &mut dyn FnMut(u64, &_) = &mut push;
     let t = match algo {
         "option_dqn" => uavnes_lab::option_dqn::train(&c, &spec, seed, 3, &path, progress),
         "option_mappo" => uavnes_lab::option_mappo::train(&c, &spec, seed, 3, &path, progress),
