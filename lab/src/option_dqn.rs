@@ -1,5 +1,5 @@
 //! Target choice with temporal abstraction, learned by independent SMDP double DQN
-//! (`lab.algo = "option_dqn"`; docs/experiments.md, "A learned policy of the paper's o_i").
+//! (`lab.algo = "option_dqn"`; docs/experiments.md §9).
 //!
 //! Each UAV chooses, from its own o_i (the paper's, eq. 24), one of K + 2 targets: the centre of
 //! one of the K cells (constants of the layout, so the choice adds nothing to what o_i carries),
@@ -9,10 +9,13 @@
 //! does not have to cross 20–40 steps of bootstraps. The option's return is its discounted
 //! eq.-27 reward R = Σ_{j<τ} γ^j r_i(t + j), its target y = R + γ^τ Q'(o', argmax_a Q(o', a))
 //! (double DQN), with a Huber loss. The UAVs are alike and share one Q-network; each learns from
-//! its own reward, as the paper's agents do.
+//! its own reward, as the paper's agents do. With `mask_active_cells`, an active cell's centre
+//! (o_i's cell states say which) is not a choice, in acting and in the argmax of the target.
 //!
-//! Read top to bottom: the targets, the controller, the policy (what evaluation runs), the
-//! replay, the update, the training loop.
+//! Read top to bottom: the targets, the controller, the policy (what evaluation runs, and what
+//! [`crate::option_vdn`] and [`crate::option_mappo`] act with too), the replay, the update, the
+//! `Credit` seam (how decisions become rows; [`crate::option_vdn`] has the fleet's), the
+//! training loop.
 
 use crate::config::{LabConfig, OptionDqnConfig};
 use rand::{Rng, SeedableRng};

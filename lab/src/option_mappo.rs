@@ -1,6 +1,6 @@
 //! The on-policy comparison for target choices: MAPPO (Yu et al. 2022) with one shared actor
 //! over [`crate::option_dqn`]'s targets and controller and a centralised value
-//! (`lab.algo = "option_mappo"`; docs/experiments.md, "A learned policy of the paper's o_i").
+//! (`lab.algo = "option_mappo"`; docs/experiments.md §9).
 //!
 //! The actor π(a | o_i) is a softmax over the open choices of the paper's o_i (eq. 24); each UAV
 //! draws from it when its decision ends (a flight on arrival or after `max_option_steps`, a stay

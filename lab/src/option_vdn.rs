@@ -1,6 +1,6 @@
 //! Cooperative credit for target choices: value decomposition over the UAVs (VDN, Sunehag et
 //! al. 2018) on [`crate::option_dqn`]'s targets and controller (`lab.algo = "option_vdn"`;
-//! docs/experiments.md, "A learned policy of the paper's o_i").
+//! docs/experiments.md §9).
 //!
 //! The fleet decides together every `lab.option_vdn.decision_steps` steps (a flight that arrives
 //! early holds its target), so a row is one joint decision: (o_i, a_i) for every UAV, the team's
