@@ -206,7 +206,7 @@ fn train_algo(
         }
     };
     let metrics = run_dir.join("metrics.csv");
-    let weights = run_dir.join("policy.safetensors");
+    let weights = run_dir.join(uavnes_learner::train::checkpoint::POLICY_FILE);
     let mut policy = (algo.train)(&mut uavnes_learner::extensions::AlgoRun {
         config,
         env: &spec.env,

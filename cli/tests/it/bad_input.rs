@@ -525,6 +525,11 @@ fn a_state_of_another_config_or_version_or_no_run_at_all_is_refused() {
     write(&dir, "notes.txt", b"hello");
     resume_refused(&dir, "is not a run directory");
     let _ = std::fs::remove_dir_all(&dir);
+    // A run of a lab learner (its network only) is named as such.
+    let dir = unique("option-run");
+    write(&dir, "policy.safetensors", b"");
+    resume_refused(&dir, "a learner other than MADDPG");
+    let _ = std::fs::remove_dir_all(&dir);
     let dir = unique("empty");
     std::fs::create_dir_all(&dir).unwrap();
     resume_refused(&dir, "is not a run directory");

@@ -108,6 +108,10 @@ pub enum CheckpointError {
     NoDir(String),
     #[error("{0} is not a run directory (no {STATE_FILE})")]
     NotARun(String),
+    #[error(
+        "{0} is a run of a learner other than MADDPG (lab.algo): it holds {POLICY_FILE}, not a checkpoint to evaluate or resume"
+    )]
+    NotMaddpg(String),
     #[error("cannot read {path}: {source}")]
     Io {
         path: String,
@@ -185,6 +189,9 @@ fn net_tensors(prefix: &str, net: &Mlp, out: &mut Vec<(String, Vec<usize>, Vec<u
     }
 }
 
+/// What a learner other than MADDPG leaves in its run directory ([`save_networks`]).
+pub const POLICY_FILE: &str = "policy.safetensors";
+
 /// Safetensors bytes of (name, shape, little-endian f32 bytes) entries.
 fn serialize(tensors: &[(String, Vec<usize>, Vec<u8>)]) -> std::io::Result<Vec<u8>> {
     let views: Vec<(String, TensorView<'_>)> = tensors
@@ -255,7 +262,11 @@ pub fn read_state(run_dir: &Path) -> Result<State, CheckpointError> {
     }
     let path = run_dir.join(STATE_FILE);
     if !path.exists() {
-        return Err(CheckpointError::NotARun(run_dir.display().to_string()));
+        let dir = run_dir.display().to_string();
+        if run_dir.join(POLICY_FILE).exists() {
+            return Err(CheckpointError::NotMaddpg(dir));
+        }
+        return Err(CheckpointError::NotARun(dir));
     }
     let p = path.display().to_string();
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
