@@ -6,14 +6,7 @@ use uavnes_shared::Config;
 use uavnes_shared::config::{ConfigBuilder, ConfigError};
 
 fn invalid_fields(overrides: &[&str]) -> Vec<String> {
-    let mut b = uavnes_lab::config_builder();
-    for o in overrides {
-        b = b.set(o);
-    }
-    match b.build() {
-        Err(ConfigError::Invalid(errors)) => errors.into_iter().map(|e| e.field).collect(),
-        other => panic!("expected invalid fields for {overrides:?}, got {other:?}"),
-    }
+    uavnes_testkit::invalid_fields(uavnes_lab::config_builder(), overrides)
 }
 
 #[test]

@@ -12,6 +12,7 @@ use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::Scratch;
 use uavnes_shared::streams::StreamRng;
 use uavnes_shared::{Config, RowLayout};
+use uavnes_testkit::{max_diff, random_batch};
 
 /// MADDPG of `c` as the lab builds it.
 fn maddpg(c: &Config, rng: &mut StreamRng) -> Maddpg {
@@ -23,39 +24,6 @@ fn maddpg(c: &Config, rng: &mut StreamRng) -> Maddpg {
 
 fn layout(c: &Config) -> RowLayout {
     uavnes_lab::EXTENSIONS.spec(c).layout
-}
-
-fn random_batch(
-    l: &RowLayout,
-    c: &Config,
-    rng: &mut impl Rng,
-    b: usize,
-    reward: impl Fn(&[f32]) -> f32,
-) -> SampleBatch {
-    let mut batch = SampleBatch::default();
-    for _ in 0..b {
-        let mut row: Vec<f32> = (0..l.len)
-            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-            .collect();
-        row[l.discount] = c.maddpg.gamma as f32;
-        let r = reward(&row);
-        for i in 0..l.dims.n_uavs {
-            row[l.reward.start + i] = r;
-        }
-        batch.rows.extend(row);
-    }
-    batch.weights = vec![1.0; b];
-    batch.indices = vec![0; b];
-    batch.keys = vec![0; b];
-    batch.probabilities = vec![1.0 / b as f64; b];
-    batch
-}
-
-fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn teacher_config(teacher_weight: f64, critic_lr: f64) -> Config {

@@ -4,34 +4,14 @@
 //! field). And each preset turns on what its teacher reads.
 
 use uavnes_lab::LabConfig;
-use uavnes_learner::policy_evaluation::{actors_of, all_policies, digest, evaluate_policies};
-use uavnes_learner::train::Learner;
-use uavnes_learner::train::in_process::InProcess;
+use uavnes_testkit::pinned_run_digest;
 
 fn preset_digest(preset: &str) -> (u64, f64) {
-    let dir = std::env::temp_dir().join(format!("uavnes-lab-{preset}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
     let c = uavnes_lab::config_builder()
         .preset(preset)
         .and_then(|b| b.build())
         .unwrap();
-    let ext = uavnes_lab::EXTENSIONS;
-    let mut l = Learner::with_extensions(c.clone(), &ext, 3, dir.clone()).unwrap();
-    let mut t = InProcess::start(&c, &l.spec, &l.actor_shape(), 2, 3);
-    l.run(&mut t, 60, |_, _| {}).unwrap();
-    t.stop();
-    let results = evaluate_policies(
-        &c,
-        &l.spec.env,
-        &all_policies(),
-        Some(&actors_of(&l)),
-        3,
-        3,
-        |_, _| {},
-    )
-    .unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
-    (digest(&results), results[0].summary().coverage.mean)
+    pinned_run_digest(&c, &uavnes_lab::EXTENSIONS, preset)
 }
 
 #[test]

@@ -9,6 +9,7 @@ use uavnes_learner::replay::SampleBatch;
 use uavnes_shared::config::{Config, ConfigBuilder};
 use uavnes_shared::nn::Scratch;
 use uavnes_shared::transition::RowLayout;
+use uavnes_testkit::{max_diff, random_batch};
 
 fn small(sets: &[&str]) -> Config {
     let mut b = ConfigBuilder::new()
@@ -24,41 +25,6 @@ fn small(sets: &[&str]) -> Config {
 
 fn rng(seed: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::seed_from_u64(seed)
-}
-
-/// `b` rows of uniform values in [−1, 1), every agent's reward `reward(row)`, each row's γ_row
-/// the one-step γ of `c`.
-fn random_batch(
-    l: &RowLayout,
-    c: &Config,
-    rng: &mut impl Rng,
-    b: usize,
-    reward: impl Fn(&[f32]) -> f32,
-) -> SampleBatch {
-    let mut batch = SampleBatch::default();
-    for _ in 0..b {
-        let mut row: Vec<f32> = (0..l.len)
-            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
-            .collect();
-        row[l.discount] = c.maddpg.gamma as f32;
-        let r = reward(&row);
-        for i in 0..l.dims.n_uavs {
-            row[l.reward.start + i] = r;
-        }
-        batch.rows.extend(row);
-    }
-    batch.weights = vec![1.0; b];
-    batch.indices = vec![0; b];
-    batch.keys = vec![0; b];
-    batch.probabilities = vec![1.0 / b as f64; b];
-    batch
-}
-
-fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 /// Mean |μ_0(o)| over `test`'s observations.

@@ -4,14 +4,7 @@ use uavnes_shared::config::{ConfigBuilder, ConfigError};
 use uavnes_shared::{Config, Dims};
 
 fn invalid_fields(overrides: &[&str]) -> Vec<String> {
-    let mut b = ConfigBuilder::new();
-    for o in overrides {
-        b = b.set(o);
-    }
-    match b.build() {
-        Err(ConfigError::Invalid(errors)) => errors.into_iter().map(|e| e.field).collect(),
-        other => panic!("expected invalid fields for {overrides:?}, got {other:?}"),
-    }
+    uavnes_testkit::invalid_fields(ConfigBuilder::new(), overrides)
 }
 
 #[test]
