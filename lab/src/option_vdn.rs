@@ -64,16 +64,7 @@ impl Credit for Fleet {
             return 0;
         }
         let rows = match previous {
-            Some(_) => {
-                replay.push(
-                    &self.start_obs[e],
-                    &self.choices[e],
-                    self.ret[e],
-                    self.discount[e],
-                    &self.end_obs[e],
-                );
-                1
-            }
+            Some(_) => self.push_row(e, replay),
             None => 0,
         };
         self.start_obs[e].copy_from_slice(&self.end_obs[e]);
@@ -99,6 +90,14 @@ impl Credit for Fleet {
             env.observation(i, &mut self.end_obs[e][slot]);
             self.choices[e][i] = policy.choice(i).expect("a decision under way");
         }
+        self.push_row(e, replay)
+    }
+}
+
+impl Fleet {
+    /// Env `e`'s joint decision as one row: every UAV's o_i at its start, choice and o_i at its
+    /// end, with the team's return and γ^k.
+    fn push_row(&self, e: usize, replay: &mut Replay) -> u64 {
         replay.push(
             &self.start_obs[e],
             &self.choices[e],
