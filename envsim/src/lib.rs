@@ -15,6 +15,7 @@ pub mod energy;
 pub mod env;
 pub mod episode_trace;
 pub mod evaluation;
+pub mod evaluation_table;
 pub mod layout;
 pub mod observation;
 pub mod radio;

@@ -73,6 +73,12 @@ pub trait ObsPart: Send + Sync + fmt::Debug {
     /// Writes UAV `i`'s values into `out` (len [`ObsPart::len`]). `before` is o_i up to this
     /// part, as the parts before it wrote it: a part may be a function of it.
     fn write(&self, v: &View, i: usize, before: &[f32], out: &mut [f32]);
+    /// The least and greatest value each of its values can take (`lo`, `hi`: len
+    /// [`ObsPart::len`]), for the observation space a Python user sees. Unbounded by default.
+    fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        lo.fill(f32::NEG_INFINITY);
+        hi.fill(f32::INFINITY);
+    }
 }
 
 /// The parts of o_i, in order, and where each starts: the one definition of o_i's layout.
@@ -99,6 +105,7 @@ impl ObsLayout {
             radius_m: c.observation.radius_m,
             code: OffsetCode::linear(scales.half_width_m),
             demand_scale_mbps: scales.demand_scale_mbps,
+            demand_cap_mbps: c.traffic.demand_cap_mbps,
         }));
         l.push(Arc::new(CellStates {
             n: Layout::new(&c.layout).n_cells(),
@@ -155,6 +162,14 @@ impl ObsLayout {
             .map(|(p, at)| (p.name(), *at..*at + p.len()))
     }
 
+    /// Every value's bounds ([`ObsPart::bounds`]) into `lo` and `hi` (len [`ObsLayout::len`]).
+    pub fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        for (p, at) in &self.parts {
+            let r = *at..*at + p.len();
+            p.bounds(&mut lo[r.clone()], &mut hi[r]);
+        }
+    }
+
     /// o_i of UAV `i` into `out` (len [`ObsLayout::len`]), part after part.
     pub fn write(&self, v: &View, i: usize, out: &mut [f32]) {
         debug_assert_eq!(out.len(), self.len);
@@ -184,6 +199,9 @@ impl ObsPart for OwnState {
     }
     fn write(&self, v: &View, i: usize, _: &[f32], out: &mut [f32]) {
         put_uav(&self.scales, v, i, out);
+    }
+    fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        uav_bounds(lo, hi);
     }
 }
 
@@ -221,6 +239,18 @@ impl ObsPart for Partners {
             put_uav(&self.scales, v, k, o);
         }
     }
+    fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        for (l, h) in lo.chunks_exact_mut(3).zip(hi.chunks_exact_mut(3)) {
+            uav_bounds(l, h);
+        }
+    }
+}
+
+/// A UAV's (x, y, P) codes: the flight area (within ±half-width, which its wider side spans)
+/// and 0 ≤ P ≤ P_max.
+fn uav_bounds(lo: &mut [f32], hi: &mut [f32]) {
+    lo.copy_from_slice(&[-1.0, -1.0, 0.0]);
+    hi.copy_from_slice(&[1.0, 1.0, 1.0]);
 }
 
 fn put_uav(s: &ObsScales, v: &View, k: usize, out: &mut [f32]) {
@@ -238,6 +268,8 @@ pub struct UserSlots {
     pub radius_m: f64,
     pub code: OffsetCode,
     pub demand_scale_mbps: f64,
+    /// The most a user demands (`traffic.demand_cap_mbps`): the bound of the demand code.
+    pub demand_cap_mbps: f64,
 }
 
 impl UserSlots {
@@ -278,6 +310,19 @@ impl ObsPart for UserSlots {
             o[2] = (v.demand_mbps[j] / self.demand_scale_mbps) as f32;
         }
     }
+    /// An offset within the radius (or the saturating code's open unit disc), a demand
+    /// within [0, cap]; an empty slot is zeros, inside both.
+    fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        let offset = self.code.bound(self.radius_m) as f32;
+        let demand = (self.demand_cap_mbps / self.demand_scale_mbps) as f32;
+        for (l, h) in lo
+            .chunks_exact_mut(Self::PER_SLOT)
+            .zip(hi.chunks_exact_mut(Self::PER_SLOT))
+        {
+            l.copy_from_slice(&[-offset, -offset, 0.0]);
+            h.copy_from_slice(&[offset, offset, demand]);
+        }
+    }
 }
 
 /// Every cell's state code (active 1, asleep 0, failed −1).
@@ -305,6 +350,10 @@ impl ObsPart for CellStates {
         for (o, s) in out.iter_mut().zip(v.cell_states) {
             *o = s.code();
         }
+    }
+    fn bounds(&self, lo: &mut [f32], hi: &mut [f32]) {
+        lo.fill(CellState::Failed.code());
+        hi.fill(CellState::Active.code());
     }
 }
 
@@ -379,6 +428,16 @@ impl OffsetCode {
         OffsetCode {
             half_width_m,
             saturation_m: 0.0,
+        }
+    }
+
+    /// The largest |code| of one coordinate of an offset at most `radius_m` long: the radius
+    /// over the half-width, or below 1 for the saturating code.
+    pub fn bound(&self, radius_m: f64) -> f64 {
+        if self.saturation_m > 0.0 {
+            1.0
+        } else {
+            radius_m / self.half_width_m
         }
     }
 

@@ -112,6 +112,7 @@ pub fn user_slots(c: &Config, lab: &LabConfig) -> UserSlots {
         radius_m: c.observation.radius_m,
         code: offset_code(c, lab),
         demand_scale_mbps: c.observation.demand_scale_mbps,
+        demand_cap_mbps: c.traffic.demand_cap_mbps,
     }
 }
 
