@@ -2,11 +2,13 @@
 //! reader (names, shapes, dtype, finiteness), handed over as numpy arrays in PyTorch's
 //! `nn.Linear` layout (weight out × in, bias out).
 
-use numpy::{PyArray1, PyArrayMethods};
+use crate::env::check_shape;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
+use uavnes_actor::ActorNets;
 use uavnes_learner::extensions::Extensions;
 use uavnes_learner::train::checkpoint;
 
@@ -47,4 +49,32 @@ pub fn load_run<'py>(py: Python<'py>, run_dir: PathBuf) -> PyResult<Bound<'py, P
     d.set_item("episodes", a.episodes)?;
     d.set_item("actors", agents)?;
     Ok(d)
+}
+
+/// The run's actors in Rust on `obs` (N × |o_i|, row i for UAV i): each a = μ_i(o_i) ∈ (−1, 1)³,
+/// as the trained policy computes it in `uavnes eval` (the reference for the PyTorch actors).
+#[pyfunction]
+pub fn actor_forward<'py>(
+    py: Python<'py>,
+    run_dir: PathBuf,
+    obs: PyReadonlyArray2<'py, f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let a = checkpoint::load_actors(&run_dir, &Extensions::CORE).map_err(|e| {
+        PyValueError::new_err(format!(
+            "loading the checkpoint of {}: {e}",
+            run_dir.display()
+        ))
+    })?;
+    let (n, d) = (a.dims.n_uavs, a.dims.obs);
+    check_shape("obs", obs.shape(), &[n, d])?;
+    let mut nets = ActorNets::from_flat(&a.shape, n, &a.params, a.weights_version)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let x = obs
+        .as_slice()
+        .map_err(|e| PyValueError::new_err(format!("obs: {e}")))?;
+    let mut out = vec![0.0f32; 3 * n];
+    for i in 0..n {
+        nets.act(i, &x[i * d..(i + 1) * d], &mut out[3 * i..3 * i + 3]);
+    }
+    PyArray1::from_vec(py, out).reshape([n, 3])
 }

@@ -17,6 +17,9 @@ pub fn episode_seed(seed: u64, k: u64) -> u64 {
     seed_of(seed, Stream::Episode, k)
 }
 
+/// What [`Env::step`] returns: observations, rewards, whether t reached T.
+type StepOut<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f64>>, bool);
+
 /// The environment of the paper's o_i (eq. 24) and reward (eq. 19), in physical units.
 #[pyclass(module = "uavnes._uavnes", unsendable)]
 pub struct Env {
@@ -172,7 +175,7 @@ impl Env {
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray2<'py, f32>,
-    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f64>>, bool)> {
+    ) -> PyResult<StepOut<'py>> {
         let n = self.env.dims.n_uavs;
         if self.episodes == 0 {
             return Err(PyValueError::new_err("step before the first reset"));

@@ -105,10 +105,10 @@ pub fn evaluate<'py>(
             None,
             |_| {},
         ));
-        if let Entry::Theirs(p) = e {
-            if let Some(err) = p.error.take() {
-                return Err(err);
-            }
+        if let Entry::Theirs(p) = e
+            && let Some(err) = p.error.take()
+        {
+            return Err(err);
         }
     }
     let text = evaluation_table::text(&results, seed, &format!("{:016x}", config.fingerprint()));

@@ -20,6 +20,7 @@ fn _uavnes(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env::episode_seed, m)?)?;
     m.add_function(wrap_pyfunction!(evaluation::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(checkpoint::load_run, m)?)?;
+    m.add_function(wrap_pyfunction!(checkpoint::actor_forward, m)?)?;
     m.add_function(wrap_pyfunction!(config::default_toml, m)?)?;
     m.add("BASELINES", uavnes_envsim::baselines::BASELINES.to_vec())?;
     m.add("TRAINED", uavnes_learner::policy_evaluation::TRAINED)?;

@@ -150,10 +150,10 @@ impl Policy for PyPolicy {
     }
 
     fn act(&mut self, env: &uavnes_envsim::Env, actions: &mut [Action]) {
-        if self.error.is_none() {
-            if let Err(e) = self.call(env, actions) {
-                self.error = Some(e);
-            }
+        if self.error.is_none()
+            && let Err(e) = self.call(env, actions)
+        {
+            self.error = Some(e);
         }
         if self.error.is_some() {
             actions.iter_mut().for_each(|a| *a = Action::default());

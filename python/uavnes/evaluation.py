@@ -113,7 +113,7 @@ def evaluate(
             entries.append(p)
         elif isinstance(p, Baseline):
             entries.append(p.name)
-        elif callable(p):
+        elif callable(p) or hasattr(p, "act_batch"):
             label = name if (name and i == 0) else getattr(p, "name", None) or f"policy{i}"
             entries.append((str(label), _ArrayPolicy(p, core.n_agents)))
         else:

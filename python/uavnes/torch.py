@@ -10,6 +10,7 @@ export to ONNX.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Sequence
 
 import numpy as np
@@ -92,14 +93,18 @@ def export_onnx(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> list[
     for i, a in enumerate(actors):
         path = os.path.join(os.fspath(out_dir), f"actor_{i}.onnx")
         x = torch.zeros(1, a.net[0].in_features)
-        torch.onnx.export(
-            a,
-            (x,),
-            path,
-            input_names=["obs"],
-            output_names=["action"],
-            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
-            dynamo=False,
-        )
+        with warnings.catch_warnings():
+            # The TorchScript exporter on purpose: it needs no onnxscript, and an MLP needs
+            # nothing the newer one adds.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.onnx.export(
+                a,
+                (x,),
+                path,
+                input_names=["obs"],
+                output_names=["action"],
+                dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+                dynamo=False,
+            )
         paths.append(path)
     return paths
