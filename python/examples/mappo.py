@@ -8,6 +8,12 @@ steps in lockstep, so a rollout of T steps ends every episode and nothing is boo
 across a time limit. At the end the policy (its mean action, no noise) is evaluated with our
 baselines on the CLI's evaluation episodes.
 
+Why a CleanRL-style script rather than BenchMARL or TorchRL: it needs nothing beyond PyTorch
+(BenchMARL adds TorchRL, TensorDict and Hydra, whose releases are pinned to PyTorch's), so it
+installs wherever torch does, and the whole algorithm reads in one file. Over seven seeds at
+400 000 env steps it reaches 58.0 ± 1.8 % coverage, 0.170 reward per step (docs/experiments.md,
+§9.2): above MADDPG's reward, at the same coverage.
+
     pip install ./python torch
     python python/examples/mappo.py --env-steps 400000
 """
