@@ -1,6 +1,9 @@
 //! One MADDPG update (N = 3, default network sizes) at batch 128 (the default), 256 and 1024,
-//! for both critic inputs, with the achieved GEMM GFLOP/s printed (forward and backward
-//! products counted). (The lab's afterstate critics were timed by this bench at 411f98d.)
+//! for both critic inputs, on 1 and 2 update threads (`Maddpg::set_threads`: agents' steps in
+//! parallel), with the achieved GEMM GFLOP/s printed (forward and backward products counted).
+//! Each GEMM runs on one thread: the bench pins `MATMUL_NUM_THREADS=1` (matrixmultiply's own
+//! threading waits by yielding, so its figures would move with the machine's load). (The lab's
+//! afterstate critics were timed by this bench at 411f98d.)
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
@@ -44,8 +47,14 @@ fn update_flops(
 }
 
 fn bench(c: &mut Criterion) {
+    // SAFETY: no other thread exists yet: criterion runs the benches on this one.
+    let gemm = unsafe { uavnes_shared::nn::gemm::cap_threads_unless_chosen(1) };
+    eprintln!("GEMM threads per product: {gemm} (MATMUL_NUM_THREADS)");
     for critic_input in ["global_state", "joint_observations"] {
-        for b in [128usize, 256, 1024] {
+        for (b, threads) in [128usize, 256, 1024]
+            .into_iter()
+            .flat_map(|b| [(b, 1usize), (b, 2)])
+        {
             let cfg = ConfigBuilder::new()
                 .set(&format!("maddpg.batch_size={b}"))
                 .set(&format!("maddpg.critic_input={critic_input}"))
@@ -55,6 +64,7 @@ fn bench(c: &mut Criterion) {
             let layout = RowLayout::from_config(&cfg);
             let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
             let mut m = Maddpg::new(&cfg, layout.clone(), &mut rng);
+            m.set_threads(threads);
             let mut rows: Vec<f32> = (0..b * layout.len)
                 .map(|_| rng.random::<f32>() * 2.0 - 1.0)
                 .collect();
@@ -72,7 +82,7 @@ fn bench(c: &mut Criterion) {
             let a = m.actors[0].net.shape().sizes.clone();
             let q = m.critics[0].net.shape().sizes.clone();
             let flops = update_flops(&a, &q, layout.dims.n_uavs, b, ACTION_DIM);
-            let name = format!("maddpg_update/{critic_input}/batch_{b}");
+            let name = format!("maddpg_update/{critic_input}/batch_{b}/threads_{threads}");
             let mut elapsed = std::time::Duration::ZERO;
             let mut iters = 0u64;
             c.bench_function(&name, |bch| {

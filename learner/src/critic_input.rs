@@ -12,7 +12,7 @@ use uavnes_shared::nn::{Cache, Mlp};
 
 /// A critic input: how a replay row becomes one input row x of Q_i, and how an action put into
 /// x reaches Q.
-pub trait CriticInput: Send + fmt::Debug {
+pub trait CriticInput: Send + Sync + fmt::Debug {
     /// Columns of one input row.
     fn width(&self) -> usize;
 

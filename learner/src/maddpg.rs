@@ -136,6 +136,8 @@ pub struct Maddpg {
     /// The critic input's columns Q does not read.
     hidden_columns: Vec<usize>,
     actor_terms: Vec<Box<dyn ActorLossTerm>>,
+    /// Threads that run the agents' steps 2–4 (1: the caller's alone).
+    threads: usize,
     buf: Buffers,
 }
 
@@ -144,28 +146,54 @@ struct Buffers {
     /// The critics' inputs [x | a] and [x' | a'], B × width.
     x: Vec<f32>,
     x_next: Vec<f32>,
-    /// x with a_i = μ_i(o_i) (the actor step), μ_i(o_i) and Q_i of it.
-    x_pi: Vec<f32>,
-    a_new: Vec<f32>,
-    q_pi: Vec<f32>,
     obs: Vec<Vec<f32>>,
     next_obs: Vec<Vec<f32>>,
     rewards: Vec<Vec<f32>>,
     /// γ_row of each row.
     discounts: Vec<f32>,
     weights: Vec<f32>,
+    actor_cache: Cache,
+    /// Each agent's own buffers: agents' steps 2–4 share nothing else, so they may run on
+    /// several threads.
+    agents: Vec<AgentBuffers>,
+}
+
+/// What agent i's steps 2–4 write.
+#[derive(Debug, Clone, Default)]
+struct AgentBuffers {
+    /// x with a_i = μ_i(o_i) (the actor step), μ_i(o_i) and Q_i of it.
+    x_pi: Vec<f32>,
+    a_new: Vec<f32>,
+    q_pi: Vec<f32>,
     y: Vec<f32>,
     d_q: Vec<f32>,
     d_a: Vec<f32>,
     /// Scratch of critic inputs that need ∂Q/∂x over the whole row.
     d_x: Vec<f32>,
-    td_abs: Vec<Vec<f32>>,
+    td_abs: Vec<f32>,
     grad: Vec<f32>,
-    /// ∂J_i/∂θ of each actor, stepped after every critic.
-    actor_grads: Vec<Vec<f32>>,
+    /// ∂J_i/∂θ of the actor, stepped after every critic.
+    actor_grad: Vec<f32>,
     actor_cache: Cache,
     critic_cache: Cache,
 }
+
+/// What every agent's steps 2–4 read.
+struct Shared<'a> {
+    input: &'a dyn CriticInput,
+    hidden_columns: &'a [usize],
+    hyper: &'a Hyper,
+    x: &'a [f32],
+    x_next: &'a [f32],
+    obs: &'a [Vec<f32>],
+    rewards: &'a [Vec<f32>],
+    discounts: &'a [f32],
+    weights: &'a [f32],
+    update: u64,
+}
+
+/// Agent i's losses: (critic loss, mean Q, actor loss).
+type AgentStats = (f32, f32, f32);
 
 impl Maddpg {
     /// The paper's MADDPG: critics of `maddpg.critic_input`, no extra actor-loss term.
@@ -209,12 +237,24 @@ impl Maddpg {
             critic_input,
             hidden_columns,
             actor_terms,
+            threads: 1,
             buf: Buffers::default(),
         }
     }
 
     pub fn n_agents(&self) -> usize {
         self.critics.len()
+    }
+
+    /// Runs the agents' critic and actor steps on up to `threads` threads (at most one per
+    /// agent). The result is the same bit for bit: each agent's arithmetic does not change,
+    /// only which thread does it. Extra actor-loss terms (the lab's) keep one thread.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Sets the learning rates (the schedule's value for the current episode).
@@ -240,9 +280,9 @@ impl Maddpg {
     }
 
     /// One MADDPG update on `batch`; writes each row's new priority (|δ| + ε, before α) into
-    /// `priorities`. Refuses a batch that produced a non-finite loss, leaving the actors and
-    /// the failing agent's critic (and those after it) as they were; earlier critics have
-    /// stepped (the caller's [`crate::train::health`] restores them).
+    /// `priorities`. Refuses a batch that produced a non-finite loss (the first agent's in
+    /// index order), leaving the actors and the failing agent's critic as they were; other
+    /// critics may have stepped (the caller's [`crate::train::health`] restores them).
     pub fn update(
         &mut self,
         batch: &SampleBatch,
@@ -266,7 +306,7 @@ impl Maddpg {
         buf.obs.resize_with(n, Vec::new);
         buf.next_obs.resize_with(n, Vec::new);
         buf.rewards.resize_with(n, Vec::new);
-        buf.td_abs.resize_with(n, Vec::new);
+        buf.agents.resize_with(n, AgentBuffers::default);
         buf.weights.clear();
         buf.weights.extend_from_slice(&batch.weights);
         buf.discounts.clear();
@@ -274,7 +314,7 @@ impl Maddpg {
             buf.obs[i].resize(b * o, 0.0);
             buf.next_obs[i].resize(b * o, 0.0);
             buf.rewards[i].resize(b, 0.0);
-            buf.td_abs[i].resize(b, 0.0);
+            buf.agents[i].td_abs.resize(b, 0.0);
         }
         // The batch's columns: x, x', o_i, o'_i, r_i, γ_row.
         for (r, row) in batch.rows.chunks_exact(l.len).enumerate() {
@@ -294,93 +334,77 @@ impl Maddpg {
                 .forward(&buf.next_obs[j], b, &mut buf.actor_cache);
             input.put_actions(&mut buf.x_next, j, a_next);
         }
-        buf.actor_grads.resize_with(n, Vec::new);
-        for (g, a) in buf.actor_grads.iter_mut().zip(&self.actors) {
-            g.clear();
-            g.resize(a.net.n_params(), 0.0);
-        }
+        let shared = Shared {
+            input,
+            hidden_columns: &self.hidden_columns,
+            hyper: &self.hyper,
+            x: &buf.x,
+            x_next: &buf.x_next,
+            obs: &buf.obs,
+            rewards: &buf.rewards,
+            discounts: &buf.discounts,
+            weights: &buf.weights,
+            update: self.updates,
+        };
+        // 2–4. Each agent's critic step and its actor's gradient.
+        let threads = if self.actor_terms.is_empty() {
+            self.threads.min(n)
+        } else {
+            1
+        };
+        let results: Vec<Result<AgentStats, UpdateError>> = if threads <= 1 {
+            let terms = &mut self.actor_terms;
+            self.critics
+                .iter_mut()
+                .zip(&self.actors)
+                .zip(&mut buf.agents)
+                .enumerate()
+                .map(|(i, ((critic, actor), ab))| {
+                    agent_step(i, critic, &actor.net, &shared, ab, terms)
+                })
+                .collect()
+        } else {
+            // Agents are taken in turn from one queue by `threads` workers (the caller is one);
+            // each result lands in its agent's slot, so the order of the stats is kept.
+            let mut slots: Vec<Option<Result<AgentStats, UpdateError>>> = vec![None; n];
+            let queue = std::sync::Mutex::new(
+                self.critics
+                    .iter_mut()
+                    .zip(&self.actors)
+                    .zip(&mut buf.agents)
+                    .zip(slots.iter_mut())
+                    .enumerate(),
+            );
+            let work = || {
+                loop {
+                    let next = queue.lock().expect("a worker panicked").next();
+                    let Some((i, (((critic, actor), ab), slot))) = next else {
+                        return;
+                    };
+                    *slot = Some(agent_step(i, critic, &actor.net, &shared, ab, &mut []));
+                }
+            };
+            std::thread::scope(|s| {
+                for _ in 1..threads {
+                    s.spawn(work);
+                }
+                work();
+            });
+            slots
+                .into_iter()
+                .map(|r| r.expect("every agent ran"))
+                .collect()
+        };
         let mut stats = UpdateStats::default();
-        let update = self.updates;
-        for (i, critic) in self.critics.iter_mut().enumerate() {
-            // 2. y_i = r_i + γ_row Q'_i(x', a').
-            let q_next = critic.target.forward(&buf.x_next, b, &mut buf.critic_cache);
-            buf.y.clear();
-            buf.y.extend_from_slice(q_next);
-            for ((y, r), g) in buf.y.iter_mut().zip(&buf.rewards[i]).zip(&buf.discounts) {
-                *y = r + g * *y;
-            }
-            // 3. Critic step on (1/B) Σ w (Q − y)².
-            let Some((loss, q_mean)) = fit_critic(
-                critic,
-                (&buf.x, &buf.y, &buf.weights),
-                self.hyper.critic_grad_clip,
-                &mut buf.critic_cache,
-                (&mut buf.d_q, &mut buf.grad, &mut buf.td_abs[i]),
-                &self.hidden_columns,
-            ) else {
-                return Err(UpdateError::NonFinite {
-                    what: "critic loss",
-                    agent: i,
-                    update,
-                });
-            };
-            stats.critic_loss.push(loss);
+        for r in results {
+            let (critic_loss, q_mean, actor_loss) = r?;
+            stats.critic_loss.push(critic_loss);
             stats.q_mean.push(q_mean);
-
-            // 4. Actor: a_i = μ_i(o_i) in x, ascend Q_i: dJ_i/da_i = −(1/B) ∂Q_i/∂a_i, plus
-            //    the extra terms'; ∇J_i is stepped after every critic (5).
-            let actor = &self.actors[i].net;
-            buf.a_new.clear();
-            buf.a_new
-                .extend_from_slice(actor.forward(&buf.obs[i], b, &mut buf.actor_cache));
-            buf.x_pi.clear();
-            buf.x_pi.extend_from_slice(&buf.x);
-            input.put_actions(&mut buf.x_pi, i, &buf.a_new);
-            buf.q_pi.clear();
-            buf.q_pi
-                .extend_from_slice(critic.net.forward(&buf.x_pi, b, &mut buf.critic_cache));
-            let actor_loss = -buf.q_pi.iter().sum::<f32>() / b as f32;
-            if !actor_loss.is_finite() {
-                return Err(UpdateError::NonFinite {
-                    what: "actor loss",
-                    agent: i,
-                    update,
-                });
-            }
-            buf.d_q.clear();
-            buf.d_q.resize(b, -1.0 / b as f32);
-            buf.d_a.resize(b * ACTION_DIM, 0.0);
-            input.action_gradient(
-                &critic.net,
-                &mut buf.critic_cache,
-                &buf.d_q,
-                &buf.x_pi,
-                i,
-                (&mut buf.d_a, &mut buf.d_x),
-            );
-            let term = TermInput {
-                agent: i,
-                obs: &buf.obs[i],
-                actions: &buf.a_new,
-                q: &buf.q_pi,
-                x: &buf.x,
-                critic: &critic.net,
-                critic_input: input,
-            };
-            for t in &mut self.actor_terms {
-                t.add_action_gradient(&term, &mut buf.d_a);
-            }
-            actor.backward(
-                &mut buf.actor_cache,
-                &buf.d_a,
-                &mut buf.actor_grads[i],
-                None,
-            );
             stats.actor_loss.push(actor_loss);
         }
         // 5. Each actor steps on its ∇J_i; then the Polyak targets.
-        for (actor, grad) in self.actors.iter_mut().zip(&mut buf.actor_grads) {
-            actor.step(grad, self.hyper.actor_grad_clip);
+        for (actor, ab) in self.actors.iter_mut().zip(&mut buf.agents) {
+            actor.step(&mut ab.actor_grad, self.hyper.actor_grad_clip);
         }
         for t in self.actors.iter_mut().chain(&mut self.critics) {
             polyak(t.target.params_mut(), t.net.params(), self.hyper.tau);
@@ -388,12 +412,98 @@ impl Maddpg {
         // 6. Priorities max_i |δ_i| + ε.
         priorities.clear();
         for r in 0..b {
-            let p = buf.td_abs.iter().map(|t| t[r]).fold(0.0f32, f32::max);
+            let p = buf
+                .agents
+                .iter()
+                .map(|a| a.td_abs[r])
+                .fold(0.0f32, f32::max);
             priorities.push(f64::from(p) + self.hyper.epsilon);
         }
         self.updates += 1;
         Ok(stats)
     }
+}
+
+/// Steps 2–4 for agent i: its TD targets, its critic step, and its actor's gradient through
+/// the just-updated critic (into `ab.actor_grad`; the actor steps in 5).
+fn agent_step(
+    i: usize,
+    critic: &mut TrainedNet,
+    actor: &Mlp,
+    sh: &Shared<'_>,
+    ab: &mut AgentBuffers,
+    terms: &mut [Box<dyn ActorLossTerm>],
+) -> Result<AgentStats, UpdateError> {
+    let b = sh.discounts.len();
+    let input = sh.input;
+    // 2. y_i = r_i + γ_row Q'_i(x', a').
+    let q_next = critic.target.forward(sh.x_next, b, &mut ab.critic_cache);
+    ab.y.clear();
+    ab.y.extend_from_slice(q_next);
+    for ((y, r), g) in ab.y.iter_mut().zip(&sh.rewards[i]).zip(sh.discounts) {
+        *y = r + g * *y;
+    }
+    // 3. Critic step on (1/B) Σ w (Q − y)².
+    let Some((loss, q_mean)) = fit_critic(
+        critic,
+        (sh.x, &ab.y, sh.weights),
+        sh.hyper.critic_grad_clip,
+        &mut ab.critic_cache,
+        (&mut ab.d_q, &mut ab.grad, &mut ab.td_abs),
+        sh.hidden_columns,
+    ) else {
+        return Err(UpdateError::NonFinite {
+            what: "critic loss",
+            agent: i,
+            update: sh.update,
+        });
+    };
+    // 4. Actor: a_i = μ_i(o_i) in x, ascend Q_i: dJ_i/da_i = −(1/B) ∂Q_i/∂a_i, plus the extra
+    //    terms'.
+    ab.a_new.clear();
+    ab.a_new
+        .extend_from_slice(actor.forward(&sh.obs[i], b, &mut ab.actor_cache));
+    ab.x_pi.clear();
+    ab.x_pi.extend_from_slice(sh.x);
+    input.put_actions(&mut ab.x_pi, i, &ab.a_new);
+    ab.q_pi.clear();
+    ab.q_pi
+        .extend_from_slice(critic.net.forward(&ab.x_pi, b, &mut ab.critic_cache));
+    let actor_loss = -ab.q_pi.iter().sum::<f32>() / b as f32;
+    if !actor_loss.is_finite() {
+        return Err(UpdateError::NonFinite {
+            what: "actor loss",
+            agent: i,
+            update: sh.update,
+        });
+    }
+    ab.d_q.clear();
+    ab.d_q.resize(b, -1.0 / b as f32);
+    ab.d_a.resize(b * ACTION_DIM, 0.0);
+    input.action_gradient(
+        &critic.net,
+        &mut ab.critic_cache,
+        &ab.d_q,
+        &ab.x_pi,
+        i,
+        (&mut ab.d_a, &mut ab.d_x),
+    );
+    let term = TermInput {
+        agent: i,
+        obs: &sh.obs[i],
+        actions: &ab.a_new,
+        q: &ab.q_pi,
+        x: sh.x,
+        critic: &critic.net,
+        critic_input: input,
+    };
+    for t in terms.iter_mut() {
+        t.add_action_gradient(&term, &mut ab.d_a);
+    }
+    ab.actor_grad.clear();
+    ab.actor_grad.resize(actor.n_params(), 0.0);
+    actor.backward(&mut ab.actor_cache, &ab.d_a, &mut ab.actor_grad, None);
+    Ok((loss, q_mean, actor_loss))
 }
 
 /// Zeroes the first-layer weights (or their gradients: `v` has the parameters' layout, W_1

@@ -182,13 +182,13 @@ pub fn main_entry() -> ExitCode {
     }
 }
 
-/// GEMM threads for the learner's products: the cores its actors (processes or threads) leave
-/// free, at least one; an actor process gets one. Other commands keep matrixmultiply's default.
+/// GEMM threads per product: one for training and actors. The learner's update runs its
+/// agents on threads of its own (`train --learner-threads`); matrixmultiply's threading waits
+/// by yielding and cost 2× at these shapes (docs/performance.md). Other commands keep
+/// matrixmultiply's default.
 fn gemm_threads(command: &Command) -> Option<usize> {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match command {
-        Command::Train(a) => Some(cores.saturating_sub(a.actors as usize).max(1)),
-        Command::Actor(_) => Some(1),
+        Command::Train(_) | Command::Actor(_) => Some(1),
         _ => None,
     }
 }

@@ -49,8 +49,27 @@ pub struct TrainArgs {
     /// as `--set lab.algo=NAME`).
     #[arg(long, default_value = "maddpg", value_name = "NAME")]
     pub algo: String,
+    /// Threads of the learner's update (its agents' steps run in parallel; the result is the
+    /// same bit for bit). Default: every core in lockstep, where the actors wait while the
+    /// learner updates; free-running, the cores the actors leave; at least 1.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub learner_threads: Option<u32>,
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// The update's threads: `--learner-threads`, else every core in lockstep (the actors wait
+/// while the learner updates), else the cores the actors leave.
+fn learner_threads(args: &TrainArgs, config: &Config) -> usize {
+    if let Some(n) = args.learner_threads {
+        return n as usize;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if config.train.lockstep {
+        cores
+    } else {
+        cores.saturating_sub(args.actors as usize).max(1)
+    }
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
@@ -95,6 +114,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         config.ipc.max_actors
     );
     let mut learner = Learner::with_extensions(config.clone(), &ext, seed, run_dir.clone())?;
+    learner.maddpg.set_threads(learner_threads(args, &config));
     // Everything that can refuse the run comes before the first write to the run directory.
     if resume {
         checkpoint::load(&run_dir, &mut learner)?;

@@ -239,6 +239,7 @@ fn bad_overrides_and_flags_are_one_line() {
         &["frobnicate"],
         &["config", "show", "--config"],
         &["train", "--resume", "x", "--out", "y"],
+        &["train", "--learner-threads", "0"],
     ] {
         let l = refused(args);
         assert_eq!(

@@ -1,7 +1,7 @@
 //! The standard "the same seed and actor count give the same run": with `train.lockstep` (the
 //! default) two multi-process runs of one seed write bit-identical weights and the same
-//! per-episode log, and so does the same run in process. A third seed must differ, so the
-//! comparison can fail.
+//! per-episode log, and so does the same run in process, whatever the learner's update threads.
+//! A third seed must differ, so the comparison can fail.
 
 use std::time::Duration;
 
@@ -9,9 +9,10 @@ use crate::harness::*;
 
 const EPISODES: &str = "120";
 
-/// Trains `run` with 2 actors on `seed` (over shared memory, or as threads); returns its final
-/// `model.safetensors` and its `metrics.csv` without the wall-time column.
-fn trained(run: &Run, seed: &str, in_process: bool) -> (Vec<u8>, Vec<String>) {
+/// Trains `run` with 2 actors on `seed` (over shared memory, or as threads) and `threads`
+/// update threads; returns its final `model.safetensors` and its `metrics.csv` without the
+/// wall-time column.
+fn trained(run: &Run, seed: &str, in_process: bool, threads: &str) -> (Vec<u8>, Vec<String>) {
     let mut learner = if in_process {
         let dir = run.dir.display().to_string();
         let mut args = vec![
@@ -27,11 +28,13 @@ fn trained(run: &Run, seed: &str, in_process: bool) -> (Vec<u8>, Vec<String>) {
             "0",
             "--seed",
             seed,
+            "--learner-threads",
+            threads,
         ];
         args.extend_from_slice(TINY);
         Proc::spawn(&args)
     } else {
-        run.train(2, EPISODES, &["--seed", seed])
+        run.train(2, EPISODES, &["--seed", seed, "--learner-threads", threads])
     };
     let st = learner
         .wait_exit(Duration::from_secs(120))
@@ -61,8 +64,8 @@ fn the_same_seed_gives_the_same_run_over_shared_memory_and_in_process() {
         Run::new("rpc"),
         Run::new("rpd"),
     );
-    let first = trained(&a, "21", false);
-    let second = trained(&b, "21", false);
+    let first = trained(&a, "21", false, "1");
+    let second = trained(&b, "21", false, "2");
     assert_eq!(
         first.1.len(),
         1 + 120,
@@ -70,16 +73,16 @@ fn the_same_seed_gives_the_same_run_over_shared_memory_and_in_process() {
     );
     assert!(
         first.0 == second.0,
-        "two runs of seed 21: the weights differ"
+        "two runs of seed 21 (1 and 2 update threads): the weights differ"
     );
     assert_eq!(first.1, second.1, "two runs of seed 21: the logs differ");
-    let in_process = trained(&c, "21", true);
+    let in_process = trained(&c, "21", true, "3");
     assert!(
         first.0 == in_process.0,
         "seed 21 in process: the weights differ from the multi-process run's"
     );
     assert_eq!(first.1, in_process.1);
-    let other = trained(&d, "22", false);
+    let other = trained(&d, "22", false, "2");
     assert!(
         first.0 != other.0,
         "seeds 21 and 22 trained the same weights"

@@ -150,3 +150,82 @@ fn a_batch_of_the_wrong_shape_is_refused_and_changes_nothing() {
     assert_eq!(m.critics[0].net.params(), &before[..]);
     assert_eq!(m.updates, 0);
 }
+
+/// Agents' steps on several threads change which thread computes, not what: after updates on
+/// the same batches every network, target and optimiser state, the priorities and the losses
+/// equal the one-thread update's, bit for bit.
+#[test]
+fn agents_on_several_threads_update_bit_for_bit_as_on_one() {
+    let c = small(&["uav.count=3"]);
+    let l = RowLayout::from_config(&c);
+    let batches: Vec<SampleBatch> = (0..4)
+        .map(|k| random_batch(&l, &c, &mut rng(20 + k), 32, |row| row[0] * 0.5))
+        .collect();
+    let run = |threads: usize| {
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng(5));
+        m.set_threads(threads);
+        let mut out = Vec::new();
+        for b in &batches {
+            let mut p = Vec::new();
+            let s = m.update(b, &mut p).unwrap();
+            out.push((p, s));
+        }
+        (m, out)
+    };
+    let (one, one_out) = run(1);
+    for threads in [2, 3, 8] {
+        let (many, many_out) = run(threads);
+        assert_eq!(many.threads(), threads);
+        assert_eq!(
+            one_out, many_out,
+            "{threads} threads: priorities and losses"
+        );
+        for (a, b) in one
+            .actors
+            .iter()
+            .chain(&one.critics)
+            .zip(many.actors.iter().chain(&many.critics))
+        {
+            assert_eq!(a.net.params(), b.net.params(), "{threads} threads: weights");
+            assert_eq!(
+                a.target.params(),
+                b.target.params(),
+                "{threads} threads: targets"
+            );
+            assert_eq!(a.opt.step_count(), b.opt.step_count());
+        }
+    }
+}
+
+/// A non-finite loss is refused with the first failing agent's index, whichever thread ran it.
+#[test]
+fn a_nonfinite_loss_names_the_first_agent_on_any_thread_count() {
+    let c = small(&["uav.count=3"]);
+    let l = RowLayout::from_config(&c);
+    let mut batch = random_batch(&l, &c, &mut rng(7), 16, |_| 0.0);
+    for row in batch.rows.chunks_exact_mut(l.len) {
+        row[l.reward.start + 1] = f32::INFINITY;
+        row[l.reward.start + 2] = f32::NAN;
+    }
+    for threads in [1, 3] {
+        let mut m = Maddpg::new(&c, l.clone(), &mut rng(1));
+        m.set_threads(threads);
+        let actors: Vec<Vec<f32>> = m.actors.iter().map(|a| a.net.params().to_vec()).collect();
+        match m.update(&batch, &mut Vec::new()) {
+            Err(UpdateError::NonFinite {
+                agent: 1,
+                what: "critic loss",
+                ..
+            }) => {}
+            other => panic!("{threads} threads: {other:?}"),
+        }
+        for (a, before) in m.actors.iter().zip(&actors) {
+            assert_eq!(
+                a.net.params(),
+                &before[..],
+                "{threads} threads: an actor stepped"
+            );
+        }
+        assert_eq!(m.updates, 0);
+    }
+}
