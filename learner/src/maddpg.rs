@@ -352,49 +352,24 @@ impl Maddpg {
         } else {
             1
         };
-        let results: Vec<Result<AgentStats, UpdateError>> = if threads <= 1 {
+        let mut chains: Vec<Chain<'_>> = self
+            .critics
+            .iter_mut()
+            .zip(&self.actors)
+            .zip(&mut buf.agents)
+            .enumerate()
+            .map(|(i, ((critic, actor), ab))| Chain::new(i, critic, &actor.net, ab))
+            .collect();
+        if threads <= 1 {
             let terms = &mut self.actor_terms;
-            self.critics
-                .iter_mut()
-                .zip(&self.actors)
-                .zip(&mut buf.agents)
-                .enumerate()
-                .map(|(i, ((critic, actor), ab))| {
-                    agent_step(i, critic, &actor.net, &shared, ab, terms)
-                })
-                .collect()
+            for c in &mut chains {
+                while c.next_stage(&shared, terms) {}
+            }
         } else {
-            // Agents are taken in turn from one queue by `threads` workers (the caller is one);
-            // each result lands in its agent's slot, so the order of the stats is kept.
-            let mut slots: Vec<Option<Result<AgentStats, UpdateError>>> = vec![None; n];
-            let queue = std::sync::Mutex::new(
-                self.critics
-                    .iter_mut()
-                    .zip(&self.actors)
-                    .zip(&mut buf.agents)
-                    .zip(slots.iter_mut())
-                    .enumerate(),
-            );
-            let work = || {
-                loop {
-                    let next = queue.lock().expect("a worker panicked").next();
-                    let Some((i, (((critic, actor), ab), slot))) = next else {
-                        return;
-                    };
-                    *slot = Some(agent_step(i, critic, &actor.net, &shared, ab, &mut []));
-                }
-            };
-            std::thread::scope(|s| {
-                for _ in 1..threads {
-                    s.spawn(work);
-                }
-                work();
-            });
-            slots
-                .into_iter()
-                .map(|r| r.expect("every agent ran"))
-                .collect()
-        };
+            run_stages(&mut chains, &shared, threads);
+        }
+        let results: Vec<Result<AgentStats, UpdateError>> =
+            chains.into_iter().map(Chain::result).collect();
         let mut stats = UpdateStats::default();
         for r in results {
             let (critic_loss, q_mean, actor_loss) = r?;
@@ -424,86 +399,196 @@ impl Maddpg {
     }
 }
 
-/// Steps 2–4 for agent i: its TD targets, its critic step, and its actor's gradient through
-/// the just-updated critic (into `ab.actor_grad`; the actor steps in 5).
-fn agent_step(
+/// Agent i's steps 2–4 as three stages, each after the one before: its TD targets, its
+/// critic step, its actor's gradient through the just-updated critic (into `ab.actor_grad`;
+/// the actor steps in 5). Agents share nothing they write, so their stages may run on
+/// different threads in any interleaving ([`run_stages`]) with the same arithmetic.
+struct Chain<'a> {
     i: usize,
-    critic: &mut TrainedNet,
-    actor: &Mlp,
-    sh: &Shared<'_>,
-    ab: &mut AgentBuffers,
-    terms: &mut [Box<dyn ActorLossTerm>],
-) -> Result<AgentStats, UpdateError> {
-    let b = sh.discounts.len();
-    let input = sh.input;
-    // 2. y_i = r_i + γ_row Q'_i(x', a').
-    let q_next = critic.target.forward(sh.x_next, b, &mut ab.critic_cache);
-    ab.y.clear();
-    ab.y.extend_from_slice(q_next);
-    for ((y, r), g) in ab.y.iter_mut().zip(&sh.rewards[i]).zip(sh.discounts) {
-        *y = r + g * *y;
+    critic: &'a mut TrainedNet,
+    actor: &'a Mlp,
+    ab: &'a mut AgentBuffers,
+    /// Stages done: 0..=3.
+    done: usize,
+    critic_stats: (f32, f32),
+    actor_loss: f32,
+    error: Option<UpdateError>,
+}
+
+/// Stages per agent.
+const STAGES: usize = 3;
+
+impl<'a> Chain<'a> {
+    fn new(i: usize, critic: &'a mut TrainedNet, actor: &'a Mlp, ab: &'a mut AgentBuffers) -> Self {
+        Chain {
+            i,
+            critic,
+            actor,
+            ab,
+            done: 0,
+            critic_stats: (0.0, 0.0),
+            actor_loss: 0.0,
+            error: None,
+        }
     }
-    // 3. Critic step on (1/B) Σ w (Q − y)².
-    let Some((loss, q_mean)) = fit_critic(
-        critic,
-        (sh.x, &ab.y, sh.weights),
-        sh.hyper.critic_grad_clip,
-        &mut ab.critic_cache,
-        (&mut ab.d_q, &mut ab.grad, &mut ab.td_abs),
-        sh.hidden_columns,
-    ) else {
-        return Err(UpdateError::NonFinite {
-            what: "critic loss",
+
+    /// Runs the next stage; false when none is left. After an error the rest are skipped.
+    fn next_stage(&mut self, sh: &Shared<'_>, terms: &mut [Box<dyn ActorLossTerm>]) -> bool {
+        if self.done == STAGES {
+            return false;
+        }
+        if self.error.is_none() {
+            let r = match self.done {
+                0 => {
+                    self.targets(sh);
+                    Ok(())
+                }
+                1 => self.fit(sh),
+                _ => self.actor_gradient(sh, terms),
+            };
+            self.error = r.err();
+        }
+        self.done += 1;
+        true
+    }
+
+    fn result(self) -> Result<AgentStats, UpdateError> {
+        match self.error {
+            Some(e) => Err(e),
+            None => Ok((self.critic_stats.0, self.critic_stats.1, self.actor_loss)),
+        }
+    }
+
+    /// 2. y_i = r_i + γ_row Q'_i(x', a').
+    fn targets(&mut self, sh: &Shared<'_>) {
+        let (ab, b) = (&mut *self.ab, sh.discounts.len());
+        let q_next = self
+            .critic
+            .target
+            .forward(sh.x_next, b, &mut ab.critic_cache);
+        ab.y.clear();
+        ab.y.extend_from_slice(q_next);
+        for ((y, r), g) in ab.y.iter_mut().zip(&sh.rewards[self.i]).zip(sh.discounts) {
+            *y = r + g * *y;
+        }
+    }
+
+    /// 3. Critic step on (1/B) Σ w (Q − y)².
+    fn fit(&mut self, sh: &Shared<'_>) -> Result<(), UpdateError> {
+        let ab = &mut *self.ab;
+        let Some(stats) = fit_critic(
+            self.critic,
+            (sh.x, &ab.y, sh.weights),
+            sh.hyper.critic_grad_clip,
+            &mut ab.critic_cache,
+            (&mut ab.d_q, &mut ab.grad, &mut ab.td_abs),
+            sh.hidden_columns,
+        ) else {
+            return Err(UpdateError::NonFinite {
+                what: "critic loss",
+                agent: self.i,
+                update: sh.update,
+            });
+        };
+        self.critic_stats = stats;
+        Ok(())
+    }
+
+    /// 4. Actor: a_i = μ_i(o_i) in x, ascend Q_i: dJ_i/da_i = −(1/B) ∂Q_i/∂a_i, plus the extra
+    ///    terms'.
+    fn actor_gradient(
+        &mut self,
+        sh: &Shared<'_>,
+        terms: &mut [Box<dyn ActorLossTerm>],
+    ) -> Result<(), UpdateError> {
+        let (i, b, input) = (self.i, sh.discounts.len(), sh.input);
+        let (ab, critic, actor) = (&mut *self.ab, &*self.critic, self.actor);
+        ab.a_new.clear();
+        ab.a_new
+            .extend_from_slice(actor.forward(&sh.obs[i], b, &mut ab.actor_cache));
+        ab.x_pi.clear();
+        ab.x_pi.extend_from_slice(sh.x);
+        input.put_actions(&mut ab.x_pi, i, &ab.a_new);
+        ab.q_pi.clear();
+        ab.q_pi
+            .extend_from_slice(critic.net.forward(&ab.x_pi, b, &mut ab.critic_cache));
+        let actor_loss = -ab.q_pi.iter().sum::<f32>() / b as f32;
+        if !actor_loss.is_finite() {
+            return Err(UpdateError::NonFinite {
+                what: "actor loss",
+                agent: i,
+                update: sh.update,
+            });
+        }
+        ab.d_q.clear();
+        ab.d_q.resize(b, -1.0 / b as f32);
+        ab.d_a.resize(b * ACTION_DIM, 0.0);
+        input.action_gradient(
+            &critic.net,
+            &mut ab.critic_cache,
+            &ab.d_q,
+            &ab.x_pi,
+            i,
+            (&mut ab.d_a, &mut ab.d_x),
+        );
+        let term = TermInput {
             agent: i,
-            update: sh.update,
-        });
-    };
-    // 4. Actor: a_i = μ_i(o_i) in x, ascend Q_i: dJ_i/da_i = −(1/B) ∂Q_i/∂a_i, plus the extra
-    //    terms'.
-    ab.a_new.clear();
-    ab.a_new
-        .extend_from_slice(actor.forward(&sh.obs[i], b, &mut ab.actor_cache));
-    ab.x_pi.clear();
-    ab.x_pi.extend_from_slice(sh.x);
-    input.put_actions(&mut ab.x_pi, i, &ab.a_new);
-    ab.q_pi.clear();
-    ab.q_pi
-        .extend_from_slice(critic.net.forward(&ab.x_pi, b, &mut ab.critic_cache));
-    let actor_loss = -ab.q_pi.iter().sum::<f32>() / b as f32;
-    if !actor_loss.is_finite() {
-        return Err(UpdateError::NonFinite {
-            what: "actor loss",
-            agent: i,
-            update: sh.update,
-        });
+            obs: &sh.obs[i],
+            actions: &ab.a_new,
+            q: &ab.q_pi,
+            x: sh.x,
+            critic: &critic.net,
+            critic_input: input,
+        };
+        for t in terms.iter_mut() {
+            t.add_action_gradient(&term, &mut ab.d_a);
+        }
+        ab.actor_grad.clear();
+        ab.actor_grad.resize(actor.n_params(), 0.0);
+        actor.backward(&mut ab.actor_cache, &ab.d_a, &mut ab.actor_grad, None);
+        self.actor_loss = actor_loss;
+        Ok(())
     }
-    ab.d_q.clear();
-    ab.d_q.resize(b, -1.0 / b as f32);
-    ab.d_a.resize(b * ACTION_DIM, 0.0);
-    input.action_gradient(
-        &critic.net,
-        &mut ab.critic_cache,
-        &ab.d_q,
-        &ab.x_pi,
-        i,
-        (&mut ab.d_a, &mut ab.d_x),
-    );
-    let term = TermInput {
-        agent: i,
-        obs: &sh.obs[i],
-        actions: &ab.a_new,
-        q: &ab.q_pi,
-        x: sh.x,
-        critic: &critic.net,
-        critic_input: input,
+}
+
+/// Runs every chain's stages on `threads` threads (the caller is one). The tasks are taken in
+/// stage-major order (every agent's targets, then every critic step, then every actor
+/// gradient) from one counter; a task whose agent's previous stage is still running waits for
+/// it on a condition variable. Stage-major order keeps both threads busy with three agents:
+/// with agent-major tasks one thread would run two whole agents while the other idles.
+fn run_stages(chains: &mut [Chain<'_>], sh: &Shared<'_>, threads: usize) {
+    use std::sync::{Condvar, Mutex};
+    let n = chains.len();
+    let slots: Vec<Mutex<&mut Chain<'_>>> = chains.iter_mut().map(Mutex::new).collect();
+    let stage_done = Condvar::new();
+    let next = Mutex::new(0usize);
+    let work = || {
+        loop {
+            let task = {
+                let mut k = next.lock().expect("a worker panicked");
+                let t = *k;
+                *k += 1;
+                t
+            };
+            if task >= STAGES * n {
+                return;
+            }
+            let (stage, agent) = (task / n, task % n);
+            let mut chain = slots[agent].lock().expect("a worker panicked");
+            while chain.done < stage {
+                chain = stage_done.wait(chain).expect("a worker panicked");
+            }
+            chain.next_stage(sh, &mut []);
+            drop(chain);
+            stage_done.notify_all();
+        }
     };
-    for t in terms.iter_mut() {
-        t.add_action_gradient(&term, &mut ab.d_a);
-    }
-    ab.actor_grad.clear();
-    ab.actor_grad.resize(actor.n_params(), 0.0);
-    actor.backward(&mut ab.actor_cache, &ab.d_a, &mut ab.actor_grad, None);
-    Ok((loss, q_mean, actor_loss))
+    std::thread::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(work);
+        }
+        work();
+    });
 }
 
 /// Zeroes the first-layer weights (or their gradients: `v` has the parameters' layout, W_1
