@@ -779,11 +779,9 @@ pub(crate) fn run(
         if replay.len() >= o.batch_size.max(o.learning_starts.min(o.buffer)) {
             while updates < due {
                 let loss = learner.update(&replay, &mut sample_rng);
-                totals.add_update(&UpdateStats {
-                    critic_loss: vec![loss],
-                    actor_loss: vec![f32::NAN],
-                    q_mean: Vec::new(),
-                });
+                let mut stats = UpdateStats::default();
+                stats.push(loss, f32::NAN, f32::NAN);
+                totals.add_update(&stats);
                 updates += 1;
             }
             for p in &mut policies {

@@ -378,11 +378,9 @@ pub fn train(
             }
         }
         let (actor_loss, value_loss) = learner.update(&mut batch, obs_dim, &mut shuffle);
-        totals.add_update(&UpdateStats {
-            critic_loss: vec![value_loss],
-            actor_loss: vec![actor_loss],
-            q_mean: Vec::new(),
-        });
+        let mut stats = UpdateStats::default();
+        stats.push(value_loss, actor_loss, f32::NAN);
+        totals.add_update(&stats);
         updates += 1;
     }
     metrics.sync()?;

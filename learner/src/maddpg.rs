@@ -23,7 +23,7 @@ use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
 pub use uavnes_actor::actor_shape;
-use uavnes_shared::config::Config;
+use uavnes_shared::config::{Config, MAX_UAVS};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
 use uavnes_shared::transition::RowLayout;
@@ -96,13 +96,54 @@ impl TrainedNet {
     }
 }
 
-/// Losses of one update, per agent.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Losses of one update, per agent: fixed-size (at most [`MAX_UAVS`] agents), so that an update
+/// allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UpdateStats {
-    pub critic_loss: Vec<f32>,
-    pub actor_loss: Vec<f32>,
+    n: usize,
+    critic_loss: [f32; MAX_AGENTS],
+    actor_loss: [f32; MAX_AGENTS],
     /// Mean of Q_i(x, a) over the batch.
-    pub q_mean: Vec<f32>,
+    q_mean: [f32; MAX_AGENTS],
+}
+
+const MAX_AGENTS: usize = MAX_UAVS as usize;
+
+impl Default for UpdateStats {
+    fn default() -> Self {
+        UpdateStats {
+            n: 0,
+            critic_loss: [0.0; MAX_AGENTS],
+            actor_loss: [0.0; MAX_AGENTS],
+            q_mean: [0.0; MAX_AGENTS],
+        }
+    }
+}
+
+impl UpdateStats {
+    /// Appends one agent's losses.
+    ///
+    /// # Panics
+    /// Past [`MAX_UAVS`] agents (the config refuses more UAVs).
+    pub fn push(&mut self, critic_loss: f32, actor_loss: f32, q_mean: f32) {
+        assert!(self.n < MAX_AGENTS, "more agents than MAX_UAVS");
+        self.critic_loss[self.n] = critic_loss;
+        self.actor_loss[self.n] = actor_loss;
+        self.q_mean[self.n] = q_mean;
+        self.n += 1;
+    }
+
+    pub fn critic_loss(&self) -> &[f32] {
+        &self.critic_loss[..self.n]
+    }
+
+    pub fn actor_loss(&self) -> &[f32] {
+        &self.actor_loss[..self.n]
+    }
+
+    pub fn q_mean(&self) -> &[f32] {
+        &self.q_mean[..self.n]
+    }
 }
 
 /// Why an update was refused: a batch that would train on garbage.
@@ -352,30 +393,40 @@ impl Maddpg {
         } else {
             1
         };
-        let mut chains: Vec<Chain<'_>> = self
+        let mut stats = UpdateStats::default();
+        let chains = self
             .critics
             .iter_mut()
             .zip(&self.actors)
             .zip(&mut buf.agents)
             .enumerate()
-            .map(|(i, ((critic, actor), ab))| Chain::new(i, critic, &actor.net, ab))
-            .collect();
+            .map(|(i, ((critic, actor), ab))| Chain::new(i, critic, &actor.net, ab));
         if threads <= 1 {
+            // One agent after another, nothing collected: on one thread the update allocates
+            // nothing once its buffers have their sizes.
             let terms = &mut self.actor_terms;
-            for c in &mut chains {
+            let mut first_error = None;
+            for mut c in chains {
                 while c.next_stage(&shared, terms) {}
+                match c.result() {
+                    Ok((critic_loss, q_mean, actor_loss)) => {
+                        stats.push(critic_loss, actor_loss, q_mean)
+                    }
+                    Err(e) => {
+                        first_error.get_or_insert(e);
+                    }
+                }
+            }
+            if let Some(e) = first_error {
+                return Err(e);
             }
         } else {
+            let mut chains: Vec<Chain<'_>> = chains.collect();
             run_stages(&mut chains, &shared, threads);
-        }
-        let results: Vec<Result<AgentStats, UpdateError>> =
-            chains.into_iter().map(Chain::result).collect();
-        let mut stats = UpdateStats::default();
-        for r in results {
-            let (critic_loss, q_mean, actor_loss) = r?;
-            stats.critic_loss.push(critic_loss);
-            stats.q_mean.push(q_mean);
-            stats.actor_loss.push(actor_loss);
+            for c in chains {
+                let (critic_loss, q_mean, actor_loss) = c.result()?;
+                stats.push(critic_loss, actor_loss, q_mean);
+            }
         }
         // 5. Each actor steps on its ∇J_i; then the Polyak targets.
         for (actor, ab) in self.actors.iter_mut().zip(&mut buf.agents) {

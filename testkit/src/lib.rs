@@ -1,6 +1,8 @@
 //! Fixtures the test binaries of several crates share, written once: a random replay batch,
-//! the fields a config builder refuses, and the digest of a short pinned run's evaluation.
-//! Only a dev-dependency; nothing in the product links it.
+//! the fields a config builder refuses, the digest of a short pinned run's evaluation, and an
+//! allocation-counting allocator. Only a dev-dependency; nothing in the product links it.
+
+pub mod alloc_count;
 
 use rand::Rng;
 use std::path::PathBuf;

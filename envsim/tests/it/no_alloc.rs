@@ -1,39 +1,8 @@
 //! `Env::step` and the observations allocate nothing. The counting allocator of this test binary
 //! counts per thread, so tests running beside this one do not disturb the count.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use uavnes_envsim::{Action, Env};
-
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    // A thread being torn down has no counter any more; nothing of ours runs then.
-    let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-}
-
-/// Allocations made by this thread so far.
-pub fn allocations() -> usize {
-    ALLOCS.with(Cell::get)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use uavnes_testkit::alloc_count::{Counting, allocations};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;

@@ -2,33 +2,8 @@
 //! allocate nothing. The counting allocator of this test binary counts per thread, so tests
 //! running beside this one do not disturb the count.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use uavnes_envsim::Action;
-
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use uavnes_testkit::alloc_count::{Counting, allocations};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -53,14 +28,10 @@ fn step_and_observe_with_the_lab_parts_do_not_allocate() {
         while !env.step(&actions).done {}
     }
     env.reset(99);
-    let before = ALLOCS.with(Cell::get);
+    let before = allocations();
     for _ in 0..100 {
         env.step(&actions);
         env.observations(&mut obs);
     }
-    assert_eq!(
-        ALLOCS.with(Cell::get) - before,
-        0,
-        "allocations inside step/observe"
-    );
+    assert_eq!(allocations() - before, 0, "allocations inside step/observe");
 }

@@ -85,8 +85,8 @@ impl Totals {
 
     pub fn add_update(&mut self, s: &UpdateStats) {
         let mean = |v: &[f32]| v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len().max(1) as f64;
-        self.critic_loss += mean(&s.critic_loss);
-        self.actor_loss += mean(&s.actor_loss);
+        self.critic_loss += mean(s.critic_loss());
+        self.actor_loss += mean(s.actor_loss());
         self.n += 1;
     }
 
@@ -277,11 +277,10 @@ mod tests {
     use super::*;
 
     fn stats(critic: f32, actor: f32) -> UpdateStats {
-        UpdateStats {
-            critic_loss: vec![critic, critic],
-            actor_loss: vec![actor, actor],
-            q_mean: vec![0.0, 0.0],
-        }
+        let mut s = UpdateStats::default();
+        s.push(critic, actor, 0.0);
+        s.push(critic, actor, 0.0);
+        s
     }
 
     /// Each row: the mean losses of the updates since the previous row, the previous row's

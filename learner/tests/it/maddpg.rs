@@ -229,3 +229,44 @@ fn a_nonfinite_loss_names_the_first_agent_on_any_thread_count() {
         assert_eq!(m.updates, 0);
     }
 }
+
+/// On one thread, the update allocates only what matrixmultiply allocates inside each product
+/// (its packing buffers, one allocation per `sgemm` call): counted here as the allocations of
+/// the products alone, replayed through the same networks, against the whole update's.
+#[test]
+fn an_update_on_one_thread_allocates_only_inside_its_products() {
+    let c = Config::default_scenario();
+    let l = RowLayout::from_config(&c);
+    let mut m = Maddpg::new(&c, l.clone(), &mut rng(4));
+    assert_eq!(m.threads(), 1);
+    let b = 128;
+    let batch = random_batch(&l, &c, &mut rng(8), b, |row| row[0]);
+    let mut priorities = Vec::new();
+    m.update(&batch, &mut priorities).unwrap();
+    let before = crate::allocations();
+    m.update(&batch, &mut priorities).unwrap();
+    let update = crate::allocations() - before;
+
+    // One allocation per product: a forward pass is one product per layer.
+    let mut cache = uavnes_shared::nn::Cache::default();
+    let x = vec![0.1f32; b * m.critics[0].net.n_in()];
+    m.critics[0].net.forward(&x, b, &mut cache);
+    let before = crate::allocations();
+    m.critics[0].net.forward(&x, b, &mut cache);
+    let per_forward = crate::allocations() - before;
+    let layers = m.critics[0].net.shape().n_layers();
+    assert_eq!(
+        per_forward, layers,
+        "one allocation per product of a forward pass"
+    );
+    // The update's products (N = 3): target actors 3 × 3; per agent a target-critic forward
+    // (3), the critic's forward (3) and backward (3 weight + 2 input products), the actor's
+    // forward (3), the updated critic's forward (3) and input gradient (3), the actor's
+    // backward (3 + 2).
+    let n = l.dims.n_uavs;
+    let products = 3 * n + n * (3 + 3 + 5 + 3 + 3 + 3 + 5);
+    assert_eq!(
+        update, products,
+        "allocations of one update besides its products"
+    );
+}
