@@ -22,10 +22,12 @@ use crate::critic_input::{CriticInput, Plain};
 use crate::optim::{Adam, clip_grad_norm};
 use crate::replay::SampleBatch;
 use rand::Rng;
+use std::sync::Arc;
 pub use uavnes_actor::actor_shape;
 use uavnes_shared::config::{Config, MAX_UAVS};
 use uavnes_shared::dims::ACTION_DIM;
 use uavnes_shared::nn::{Cache, Head, HeadInit, Mlp, MlpShape, polyak};
+use uavnes_shared::pool::Pool;
 use uavnes_shared::transition::RowLayout;
 
 /// Bound of the uniform init of both heads: DDPG's (Lillicrap et al. 2016, §7), so the first
@@ -179,6 +181,8 @@ pub struct Maddpg {
     actor_terms: Vec<Box<dyn ActorLossTerm>>,
     /// Threads that run the agents' steps 2–4 (1: the caller's alone).
     threads: usize,
+    /// Kept between updates when `threads` > 1 (shared by clones, one broadcast at a time).
+    pool: Option<Arc<Pool>>,
     buf: Buffers,
 }
 
@@ -279,6 +283,7 @@ impl Maddpg {
             hidden_columns,
             actor_terms,
             threads: 1,
+            pool: None,
             buf: Buffers::default(),
         }
     }
@@ -292,6 +297,8 @@ impl Maddpg {
     /// only which thread does it. Extra actor-loss terms (the lab's) keep one thread.
     pub fn set_threads(&mut self, threads: usize) {
         self.threads = threads.max(1);
+        let used = self.threads.min(self.n_agents());
+        self.pool = (used > 1).then(|| Arc::new(Pool::new(used)));
     }
 
     pub fn threads(&self) -> usize {
@@ -388,11 +395,7 @@ impl Maddpg {
             update: self.updates,
         };
         // 2–4. Each agent's critic step and its actor's gradient.
-        let threads = if self.actor_terms.is_empty() {
-            self.threads.min(n)
-        } else {
-            1
-        };
+        let pool = self.pool.as_deref().filter(|_| self.actor_terms.is_empty());
         let mut stats = UpdateStats::default();
         let chains = self
             .critics
@@ -401,7 +404,14 @@ impl Maddpg {
             .zip(&mut buf.agents)
             .enumerate()
             .map(|(i, ((critic, actor), ab))| Chain::new(i, critic, &actor.net, ab));
-        if threads <= 1 {
+        if let Some(pool) = pool {
+            let mut chains: Vec<Chain<'_>> = chains.collect();
+            run_stages(&mut chains, &shared, pool);
+            for c in chains {
+                let (critic_loss, q_mean, actor_loss) = c.result()?;
+                stats.push(critic_loss, actor_loss, q_mean);
+            }
+        } else {
             // One agent after another, nothing collected: on one thread the update allocates
             // nothing once its buffers have their sizes.
             let terms = &mut self.actor_terms;
@@ -419,13 +429,6 @@ impl Maddpg {
             }
             if let Some(e) = first_error {
                 return Err(e);
-            }
-        } else {
-            let mut chains: Vec<Chain<'_>> = chains.collect();
-            run_stages(&mut chains, &shared, threads);
-            for c in chains {
-                let (critic_loss, q_mean, actor_loss) = c.result()?;
-                stats.push(critic_loss, actor_loss, q_mean);
             }
         }
         // 5. Each actor steps on its ∇J_i; then the Polyak targets.
@@ -602,12 +605,12 @@ impl<'a> Chain<'a> {
     }
 }
 
-/// Runs every chain's stages on `threads` threads (the caller is one). The tasks are taken in
+/// Runs every chain's stages on the pool's threads (the caller is one). The tasks are taken in
 /// stage-major order (every agent's targets, then every critic step, then every actor
 /// gradient) from one counter; a task whose agent's previous stage is still running waits for
 /// it on a condition variable. Stage-major order keeps both threads busy with three agents:
 /// with agent-major tasks one thread would run two whole agents while the other idles.
-fn run_stages(chains: &mut [Chain<'_>], sh: &Shared<'_>, threads: usize) {
+fn run_stages(chains: &mut [Chain<'_>], sh: &Shared<'_>, pool: &Pool) {
     use std::sync::{Condvar, Mutex};
     let n = chains.len();
     let slots: Vec<Mutex<&mut Chain<'_>>> = chains.iter_mut().map(Mutex::new).collect();
@@ -634,12 +637,7 @@ fn run_stages(chains: &mut [Chain<'_>], sh: &Shared<'_>, threads: usize) {
             stage_done.notify_all();
         }
     };
-    std::thread::scope(|s| {
-        for _ in 1..threads {
-            s.spawn(work);
-        }
-        work();
-    });
+    pool.broadcast(&work);
 }
 
 /// Zeroes the first-layer weights (or their gradients: `v` has the parameters' layout, W_1

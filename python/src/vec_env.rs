@@ -12,8 +12,10 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
+use std::sync::Mutex;
 use uavnes_envsim::{Action, EnvSpec};
 use uavnes_shared::Dims;
+use uavnes_shared::pool::Pool;
 
 /// One environment and its seed schedule: env `e` of a VecEnv seeded `s` runs the episodes a
 /// single env reset with seed `s + e` runs (gymnasium's convention for vector envs).
@@ -41,6 +43,15 @@ struct Rows<'a> {
 }
 
 impl<'a> Rows<'a> {
+    fn empty() -> Rows<'a> {
+        Rows {
+            obs: &mut [],
+            state: None,
+            rewards: &mut [],
+            truncated: &mut [],
+        }
+    }
+
     /// The rows of the first `k` envs, and the rest.
     fn split_at(self, k: usize, d: &Dims) -> (Rows<'a>, Rows<'a>) {
         let (o1, o2) = self.obs.split_at_mut(k * d.n_uavs * d.obs);
@@ -100,7 +111,8 @@ fn step_all(slots: &mut [Slot], actions: &[f32], mut rows: Rows<'_>, d: &Dims) {
 pub struct VecEnv {
     slots: Vec<Slot>,
     dims: Dims,
-    threads: usize,
+    /// Worker threads kept between steps (None: the calling thread alone).
+    pool: Option<Pool>,
 }
 
 impl VecEnv {
@@ -132,8 +144,8 @@ fn contiguous<T>(what: &str, r: Result<T, numpy::AsSliceError>) -> PyResult<T> {
 
 #[pymethods]
 impl VecEnv {
-    /// `num_envs` environments of one config; `threads` workers step them (1: the calling
-    /// thread alone).
+    /// `num_envs` environments of one config; `threads` threads step them (1: the calling
+    /// thread alone; more: a pool kept for this VecEnv's life).
     #[new]
     #[pyo3(signature = (num_envs, seed=0, config=None, preset=None, overrides=None, threads=1))]
     fn new(
@@ -164,10 +176,11 @@ impl VecEnv {
             })
             .collect();
         let dims = slots[0].env.dims;
+        let threads = threads.min(num_envs);
         Ok(VecEnv {
             slots,
             dims,
-            threads: threads.min(num_envs),
+            pool: (threads > 1).then(|| Pool::new(threads)),
         })
     }
 
@@ -260,29 +273,41 @@ impl VecEnv {
             Some(s) => Some(contiguous("state", s.as_slice_mut())?),
             None => None,
         };
-        let threads = self.threads;
-        let slots = &mut self.slots;
+        let slots = &mut self.slots[..];
         let rows = Rows {
             obs,
             state,
             rewards,
             truncated,
         };
+        let pool = self.pool.as_ref();
         py.detach(|| {
-            if threads == 1 {
+            let Some(pool) = pool else {
                 return step_all(slots, actions, rows, &d);
-            }
-            // Scoped workers over contiguous blocks of envs: each owns its envs' rows.
-            let per_thread = slots.len().div_ceil(threads);
-            std::thread::scope(|s| {
-                let (mut slots, mut actions, mut rows) = (&mut slots[..], actions, rows);
-                while !slots.is_empty() {
-                    let k = per_thread.min(slots.len());
-                    let (mine, rest) = slots.split_at_mut(k);
-                    let (my_actions, rest_actions) = actions.split_at(k * d.n_uavs * 3);
-                    let (my_rows, rest_rows) = rows.split_at(k, &d);
-                    s.spawn(move || step_all(mine, my_actions, my_rows, &d));
-                    (slots, actions, rows) = (rest, rest_actions, rest_rows);
+            };
+            // The pool's threads take blocks of envs from one queue: each owns its envs' rows.
+            let block = slots.len().div_ceil(2 * pool.threads());
+            let per_env = d.n_uavs * 3;
+            let queue = Mutex::new((slots, actions, rows));
+            pool.broadcast(&|| {
+                loop {
+                    let (mine, my_actions, my_rows) = {
+                        let mut q = queue.lock().unwrap_or_else(|e| e.into_inner());
+                        let (slots, actions, rows) = &mut *q;
+                        if slots.is_empty() {
+                            return;
+                        }
+                        let k = block.min(slots.len());
+                        let (mine, rest) = std::mem::take(slots).split_at_mut(k);
+                        *slots = rest;
+                        let (my_actions, rest) = actions.split_at(k * per_env);
+                        *actions = rest;
+                        let (my_rows, rest) =
+                            std::mem::replace(rows, Rows::empty()).split_at(k, &d);
+                        *rows = rest;
+                        (mine, my_actions, my_rows)
+                    };
+                    step_all(mine, my_actions, my_rows, &d);
                 }
             });
         });

@@ -5,7 +5,8 @@ preallocates once (no array is made per step).
 Env ``e`` of a ``VecEnv`` seeded ``s`` runs the episodes of ``parallel_env`` reset with seed
 ``s + e`` (gymnasium's convention for vector envs). An env whose episode reaches T starts its
 next episode in the same step: ``truncated[e]`` says so, and ``obs[e]`` is then the new
-episode's first observation.
+episode's first observation. ``threads > 1`` keeps that many threads (the caller's included)
+for the object's life; they take blocks of envs from one queue at each step.
 """
 
 from __future__ import annotations
