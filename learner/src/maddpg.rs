@@ -413,7 +413,7 @@ impl Maddpg {
             }
         } else {
             // One agent after another, nothing collected: on one thread the update allocates
-            // nothing once its buffers have their sizes.
+            // only inside its GEMM products (matrixmultiply's packing buffers).
             let terms = &mut self.actor_terms;
             let mut first_error = None;
             for mut c in chains {
