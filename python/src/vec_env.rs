@@ -81,11 +81,11 @@ impl<'a> Rows<'a> {
     }
 }
 
-/// Writes env `e`'s observations and state into its rows.
-fn write(slot: &Slot, e: usize, rows: &mut Rows<'_>, d: &Dims) {
+/// Writes env `e`'s observations and, if asked for, its global state into the batched arrays.
+fn write(slot: &Slot, e: usize, obs: &mut [f32], state: Option<&mut [f32]>, d: &Dims) {
     let o = d.n_uavs * d.obs;
-    slot.env.observations(&mut rows.obs[e * o..(e + 1) * o]);
-    if let Some(s) = rows.state.as_deref_mut() {
+    slot.env.observations(&mut obs[e * o..(e + 1) * o]);
+    if let Some(s) = state {
         slot.env
             .global_state(&mut s[e * d.state..(e + 1) * d.state]);
     }
@@ -103,7 +103,7 @@ fn step_all(slots: &mut [Slot], actions: &[f32], mut rows: Rows<'_>, d: &Dims) {
         if info.done {
             slot.reset();
         }
-        write(slot, e, &mut rows, d);
+        write(slot, e, rows.obs, rows.state.as_deref_mut(), d);
     }
 }
 
@@ -227,14 +227,9 @@ impl VecEnv {
         };
         let slots = &mut self.slots;
         py.detach(|| {
-            let o = d.n_uavs * d.obs;
             for (e, slot) in slots.iter_mut().enumerate() {
                 slot.reset();
-                slot.env.observations(&mut obs[e * o..(e + 1) * o]);
-                if let Some(s) = state.as_deref_mut() {
-                    slot.env
-                        .global_state(&mut s[e * d.state..(e + 1) * d.state]);
-                }
+                write(slot, e, obs, state.as_deref_mut(), &d);
             }
         });
         Ok(())

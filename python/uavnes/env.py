@@ -16,12 +16,17 @@ from pettingzoo.utils.env import ParallelEnv as _ParallelEnv
 from . import _uavnes
 
 
-def _core(config, preset, overrides) -> _uavnes.Env:
-    if config is not None:
-        config = os.fspath(config)
+def config_args(config, overrides) -> tuple[str | None, dict | None]:
+    """A config file and overrides as the Rust side takes them (a path string, a plain dict)."""
     if overrides is not None and not isinstance(overrides, Mapping):
         raise ValueError("overrides must be a mapping of config keys to values")
-    return _uavnes.Env(config, preset, dict(overrides) if overrides else None)
+    return (os.fspath(config) if config is not None else None,
+            dict(overrides) if overrides else None)
+
+
+def _core(config, preset, overrides) -> _uavnes.Env:
+    path, over = config_args(config, overrides)
+    return _uavnes.Env(path, preset, over)
 
 
 class ParallelEnv(_ParallelEnv):

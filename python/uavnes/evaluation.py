@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _uavnes
 from .baselines import Baseline
+from .env import _core
 
 __all__ = ["evaluate", "Evaluation"]
 
@@ -68,9 +69,7 @@ def _core_of(env, config, overrides, preset, checkpoint_run):
         if config is not None or overrides or preset is not None:
             raise ValueError("give env or a config, not both")
         return _uavnes.Env.from_toml(getattr(env, "core", env).config_toml)
-    if config is not None:
-        config = os.fspath(config)
-    return _uavnes.Env(config, preset, dict(overrides) if overrides else None)
+    return _core(config, preset, overrides)
 
 
 def evaluate(

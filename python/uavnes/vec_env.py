@@ -17,6 +17,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import _uavnes
+from .env import config_args
 
 
 class VecEnv:
@@ -30,11 +31,8 @@ class VecEnv:
         threads: int = 1,
         state: bool = False,
     ):
-        if config is not None:
-            config = os.fspath(config)
-        self._v = _uavnes.VecEnv(
-            int(num_envs), int(seed), config, preset, dict(overrides) if overrides else None, int(threads)
-        )
+        path, over = config_args(config, overrides)
+        self._v = _uavnes.VecEnv(int(num_envs), int(seed), path, preset, over, int(threads))
         e, n = self._v.num_envs, self._v.n_agents
         self.num_envs, self.n_agents = e, n
         self.obs_len, self.state_len, self.max_steps = self._v.obs_len, self._v.state_len, self._v.max_steps
