@@ -237,20 +237,27 @@ impl OutBatch for Loan<'_> {
     }
 }
 
+/// What the run's wire carries for `cfg`: the rows' layout, the wire settings and the number
+/// of actor parameters (all agents). What a gateway serves its host's actors with.
+pub fn wire_sizes(cfg: &Config, env: &EnvSpec) -> (RowLayout, WireParams, usize) {
+    let layout = RowLayout::new(
+        uavnes_shared::Dims::from_config(cfg).with_obs(env.obs.len()),
+        cfg.maddpg.critic_input,
+    );
+    let params = WireParams::from_config(cfg, layout.len);
+    let n_params = actor_shape(cfg, layout.dims.obs).n_params() * layout.dims.n_uavs;
+    (layout, params, n_params)
+}
+
 /// Runs the actor until the learner ends it; see the module documentation.
 pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
     let run = &opts.run;
     let cfg = &opts.config;
-    let layout = RowLayout::new(
-        uavnes_shared::Dims::from_config(cfg).with_obs(opts.env.obs.len()),
-        cfg.maddpg.critic_input,
-    );
-    let params = WireParams::from_config(cfg, layout.len);
+    let (layout, params, n_params) = wire_sizes(cfg, &opts.env);
     params.validate()?;
     let fp = params.fingerprint;
     let shape: MlpShape = actor_shape(cfg, layout.dims.obs);
     let n_agents = layout.dims.n_uavs;
-    let n_params = shape.n_params() * n_agents;
     // The learner answers within one iteration; allow for a slow update or a busy machine.
     let timeout = params.control_timeout.max(Duration::from_secs(5)) * 2;
     if !uavnes_wire::run::learner_alive(run)? {

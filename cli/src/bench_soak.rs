@@ -193,6 +193,7 @@ pub fn run(
             log_dir: run_dir.to_path_buf(),
         }),
         actors: spec.actors,
+        min_actors: 0,
     })
     .with_context(|| format!("starting run {run}"))?;
     log(&format!(

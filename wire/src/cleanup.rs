@@ -126,23 +126,18 @@ pub fn run_files(run: &RunId) -> Result<Vec<PathBuf>, WireError> {
 }
 
 /// Every run that has a file in `/dev/shm` or under the iceoryx2 root (live or not), from the
-/// file names (`iox2_uavnes.<run>.`): what `uavnes clean` looks at.
+/// file names (`iox2_uavnes.<run>.`, in this process's domain): what `uavnes clean` looks at.
 pub fn runs_with_files() -> Vec<RunId> {
-    const PREFIX: &str = "iox2_uavnes.";
-    let root = PathBuf::from(
-        iceoryx2::config::Config::global_config()
-            .global
-            .root_path()
-            .to_string(),
-    );
+    let prefix = crate::domain_prefix();
+    let root = PathBuf::from(crate::domain_root(iceoryx2::config::Config::global_config()));
     let mut files = Vec::new();
-    scan(Path::new(SHM_DIR), PREFIX, 0, &mut files);
-    scan(&root, PREFIX, 3, &mut files);
+    scan(Path::new(SHM_DIR), &prefix, 0, &mut files);
+    scan(&root, &prefix, 3, &mut files);
     let mut runs: Vec<RunId> = files
         .iter()
         .filter_map(|p| {
             let name = p.file_name()?.to_string_lossy().into_owned();
-            let rest = name.strip_prefix(PREFIX)?;
+            let rest = name.strip_prefix(prefix.as_str())?;
             RunId::new(rest.split('.').next()?).ok()
         })
         .collect();

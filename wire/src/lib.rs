@@ -160,16 +160,37 @@ impl RunId {
         format!("uavnes/{}/{}", self.0, service)
     }
 
-    /// Prefix of every iceoryx2 file of this run: `iox2_uavnes.<run>.` (`.` cannot occur in a
-    /// run id, so no run's prefix is a prefix of another's).
+    /// Prefix of every iceoryx2 file of this run: `iox2_uavnes.<run>.`, or
+    /// `iox2_uavnes-<domain>.<run>.` in an [`ipc_domain`] (`.` cannot occur in a run id or a
+    /// domain, so no run's prefix is a prefix of another's).
     pub fn file_prefix(&self) -> String {
-        format!("iox2_uavnes.{}.", self.0)
+        format!("{}{}.", domain_prefix(), self.0)
     }
 
     /// The iceoryx2 configuration every process of this run uses: the global one (config files
-    /// iceoryx2 finds, else its defaults) with the run's file prefix.
+    /// iceoryx2 finds, else its defaults) with the run's file prefix, and in an [`ipc_domain`]
+    /// the domain's own root path.
     pub fn config(&self) -> Result<Config, WireError> {
         let mut cfg = Config::global_config().clone();
+        match ipc_domain() {
+            Ok(None) => {}
+            Ok(Some(_)) => {
+                let root = domain_root(&cfg);
+                let path = iceoryx2::prelude::Path::new(root.as_bytes()).map_err(|e| {
+                    WireError::Config {
+                        run: self.0.clone(),
+                        reason: format!("root path {root:?}: {e:?}"),
+                    }
+                })?;
+                cfg.global.set_root_path(&path);
+            }
+            Err(reason) => {
+                return Err(WireError::Config {
+                    run: self.0.clone(),
+                    reason,
+                });
+            }
+        }
         let prefix = self.file_prefix();
         cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| WireError::Config {
             run: self.0.clone(),
@@ -205,6 +226,64 @@ impl FromStr for RunId {
     }
 }
 
+/// The environment variable that puts a process and its children into an iceoryx2 domain of
+/// their own (see [`ipc_domain`]).
+pub const IPC_DOMAIN_VAR: &str = "UAVNES_IPC_DOMAIN";
+const MAX_DOMAIN_LEN: usize = 8;
+
+/// The iceoryx2 domain of this process, from [`IPC_DOMAIN_VAR`] (unset or empty: none).
+///
+/// Processes of one run in different domains share no file and no shared memory: the domain
+/// goes into every file prefix (`iox2_uavnes-<domain>.`) and into iceoryx2's root path
+/// (`/tmp/iceoryx2-<domain>/`). A gateway's actors use it to stand for another host on the
+/// learner's machine (the tests, `bench`), since the gateway serves the same service names as
+/// the learner. 1 to 8 lowercase ASCII letters or digits.
+pub fn ipc_domain() -> Result<Option<&'static str>, String> {
+    static DOMAIN: std::sync::OnceLock<Result<Option<String>, String>> = std::sync::OnceLock::new();
+    DOMAIN
+        .get_or_init(|| match std::env::var(IPC_DOMAIN_VAR) {
+            Err(_) => Ok(None),
+            Ok(d) if d.is_empty() => Ok(None),
+            Ok(d) => validate_domain(&d).map(|()| Some(d)),
+        })
+        .as_ref()
+        .map(|d| d.as_deref())
+        .map_err(Clone::clone)
+}
+
+/// A domain name: 1 to 8 lowercase ASCII letters or digits.
+pub fn validate_domain(d: &str) -> Result<(), String> {
+    if d.is_empty()
+        || d.len() > MAX_DOMAIN_LEN
+        || !d
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit())
+    {
+        return Err(format!(
+            "{IPC_DOMAIN_VAR}={d:?}: 1 to {MAX_DOMAIN_LEN} lowercase ASCII letters or digits"
+        ));
+    }
+    Ok(())
+}
+
+/// `iox2_uavnes.` or `iox2_uavnes-<domain>.`: what every file name of this domain starts with.
+pub(crate) fn domain_prefix() -> String {
+    match ipc_domain() {
+        Ok(Some(d)) => format!("iox2_uavnes-{d}."),
+        _ => "iox2_uavnes.".to_string(),
+    }
+}
+
+/// iceoryx2's root path in this process's domain: the configured one, or in a domain the same
+/// path with `-<domain>` after its last component.
+pub(crate) fn domain_root(cfg: &Config) -> String {
+    let root = cfg.global.root_path().to_string();
+    match ipc_domain() {
+        Ok(Some(d)) => format!("{}-{d}/", root.trim_end_matches('/')),
+        _ => root,
+    }
+}
+
 /// What a node of a run is; gives its node name `uavnes/<run>/<role>`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NodeRole {
@@ -212,6 +291,8 @@ pub enum NodeRole {
     Actor(u32),
     Inspect,
     Cli,
+    /// The learner's network hub: stands in for the actors of remote hosts.
+    Relay,
 }
 
 impl NodeRole {
@@ -221,6 +302,7 @@ impl NodeRole {
             NodeRole::Actor(id) => run.service_name(&format!("actor/{id}")),
             NodeRole::Inspect => run.service_name("inspect"),
             NodeRole::Cli => run.service_name("cli"),
+            NodeRole::Relay => run.service_name("relay"),
         }
     }
 }

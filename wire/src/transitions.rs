@@ -288,6 +288,15 @@ impl TransitionPublisher {
         Ok(())
     }
 
+    /// True when the learner's buffer has room by the count of batches in flight (takes its
+    /// "space" notifications first; never waits). A relay that serves several actors from one
+    /// thread asks this instead of letting one full actor's `send` hold up the others.
+    pub fn has_space(&self) -> Result<bool, WireError> {
+        self.refresh_peers();
+        self.drain_space()?;
+        Ok(self.in_flight.get() < self.buffer)
+    }
+
     /// Number of subscribers currently registered on the service.
     pub fn subscriber_count(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
@@ -529,6 +538,22 @@ impl TransitionBatch<'_> {
     ) -> Result<SendOutcome, WireError> {
         self.publisher
             .send_sample(self.sample, self.rows, policy_version, episodes, |_| {})
+    }
+
+    /// Sends a batch that another publisher made, under its header: the actor's sequence
+    /// number, policy version, episode records and discard count go through unchanged (the
+    /// send time is this send's, since clocks of two hosts do not compare). How a relay (the
+    /// network gateway's other end) keeps every row's account end to end.
+    pub fn send_relayed(self, original: &TransitionHeader) -> Result<SendOutcome, WireError> {
+        self.publisher.seq.set(original.seq);
+        let discarded = original.discarded_before;
+        self.publisher.send_sample(
+            self.sample,
+            self.rows,
+            original.policy_version,
+            original.episode_records(),
+            |h| h.discarded_before = discarded,
+        )
     }
 
     /// [`Self::send`] with `tamper` applied to the filled-in header: how the bad-input tests'

@@ -5,6 +5,7 @@ mod bench_cmd;
 mod clean_cmd;
 mod config_cmd;
 mod eval_cmd;
+mod gateway_cmd;
 mod inspect_cmd;
 mod report_cmd;
 mod scale_cmd;
@@ -48,6 +49,8 @@ pub enum Command {
     Actor(actor_cmd::ActorArgs),
     /// Ask a running training to spawn or stop actors until it has K.
     Scale(scale_cmd::ScaleArgs),
+    /// Serve this host's actors to a learner on another host (`train --listen`), over Zenoh.
+    Gateway(gateway_cmd::GatewayArgs),
     /// Live view of a running training: actors, throughput, lag, rate limiter, shared memory.
     Inspect(inspect_cmd::InspectArgs),
     /// Remove the shared-memory files runs whose processes are dead left behind (never a
@@ -146,6 +149,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train_cmd::run(&args),
         Command::Actor(args) => actor_cmd::run(&args),
         Command::Scale(args) => scale_cmd::run(&args),
+        Command::Gateway(args) => gateway_cmd::run(&args),
         Command::Inspect(args) => inspect_cmd::run(&args),
         Command::Clean(args) => clean_cmd::run(&args),
         Command::Bench {

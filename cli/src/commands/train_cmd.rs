@@ -54,8 +54,68 @@ pub struct TrainArgs {
     /// learner updates; free-running, the cores the actors leave; at least 1.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub learner_threads: Option<u32>,
+    /// Take actors of other hosts too: their gateways (`uavnes gateway`) connect here over
+    /// Zenoh. PORT (127.0.0.1), HOST:PORT or tcp/HOST:PORT. Gateways must present the run key
+    /// (`--key-file`, default RUN_DIR/net.key, made here).
+    #[arg(long, value_name = "ADDR", conflicts_with = "in_process")]
+    pub listen: Option<String>,
+    /// The run key gateways must present (default: RUN_DIR/net.key, made if missing).
+    #[arg(long, value_name = "FILE", requires = "listen")]
+    pub key_file: Option<PathBuf>,
+    /// A Zenoh config file for --listen (TLS certificates, interfaces).
+    #[arg(long, value_name = "FILE", requires = "listen")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Lockstep: the first round waits until this many actors have joined (a gateway's among
+    /// them), so that a run with remote actors is the all-local run of the same actor ids.
+    #[arg(long, value_name = "N")]
+    pub min_actors: Option<u32>,
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// The network hub of `--listen`: the run key (RUN_DIR/net.key unless given) and the listener.
+fn start_hub(
+    args: &TrainArgs,
+    config: &Config,
+    params: &WireParams,
+    n_params: usize,
+    seed: u64,
+    run_dir: &Path,
+    run: &RunId,
+) -> anyhow::Result<Option<uavnes_net::Hub>> {
+    let Some(addr) = &args.listen else {
+        return Ok(None);
+    };
+    let listen = uavnes_net::Endpoint::parse(addr)?;
+    let (key, key_path) = match &args.key_file {
+        Some(p) => (uavnes_net::key::read(p)?, p.clone()),
+        None => {
+            let p = run_dir.join("net.key");
+            let k = if p.exists() {
+                uavnes_net::key::read(&p)?
+            } else {
+                uavnes_net::key::write_new(&p)?
+            };
+            (k, p)
+        }
+    };
+    let hub = uavnes_net::Hub::start(uavnes_net::HubOptions {
+        run: run.clone(),
+        params: params.clone(),
+        n_params,
+        run_seed: seed,
+        key,
+        listen: listen.clone(),
+        zenoh_config: args.zenoh_config.clone(),
+        peer_timeout: Duration::from_millis(config.ipc.peer_timeout_ms),
+        heartbeat: Duration::from_millis(config.ipc.heartbeat_ms),
+    })
+    .with_context(|| format!("listening on {listen}"))?;
+    println!(
+        "  other hosts: uavnes gateway --run {run} --connect {listen} --key-file {} --config <a copy of config.toml> --ids ...",
+        key_path.display()
+    );
+    Ok(Some(hub))
 }
 
 /// The update's threads: `--learner-threads`, else every core in lockstep (the actors wait
@@ -425,14 +485,17 @@ fn train_ipc(
             log_dir: run_dir.to_path_buf(),
         }),
         actors: args.actors,
+        min_actors: args.min_actors.unwrap_or(0),
     })
     .with_context(|| format!("starting run {run}"))?;
+    let hub = start_hub(args, config, &params, n_params, seed, run_dir, &run)?;
     let view = transport.view();
     let mut progress = Progress::new(learner, target);
     let result = learner.run(&mut transport, target, |l: &Learner, t: &Totals| {
         let mut v = view.borrow_mut();
         v.learner = LearnerView::of(l);
-        for m in v.transport.messages.drain(..) {
+        let remote = hub.as_ref().map(|h| h.take_messages()).unwrap_or_default();
+        for m in v.transport.messages.drain(..).chain(remote) {
             // A hidden bar (output not a terminal) drops `println`: print plainly then.
             if progress.bar.is_hidden() {
                 println!("{m}");
@@ -463,9 +526,30 @@ fn train_ipc(
     if interrupted.is_some() {
         learner.checkpoint()?;
     }
-    let summary = transport.finish(Duration::from_secs(5));
-    for m in view.borrow_mut().transport.messages.drain(..) {
+    let mut hub = hub;
+    let mut hub_view = None;
+    let summary = transport.finish_then(Duration::from_secs(5), &mut || {
+        hub_view = hub.take().map(uavnes_net::Hub::stop);
+    });
+    let remote = hub_view
+        .as_ref()
+        .map(|v| v.messages.clone())
+        .unwrap_or_default();
+    for m in view.borrow_mut().transport.messages.drain(..).chain(remote) {
         println!("{m}");
+    }
+    if let Some(v) = &hub_view {
+        for h in &v.hosts {
+            println!(
+                "gateway {}: {} batches / {} rows relayed, {:.1} MB in, {:.1} MB out, {}",
+                h.host,
+                h.batches,
+                h.rows,
+                h.bytes_in as f64 / 1e6,
+                h.bytes_out as f64 / 1e6,
+                h.state
+            );
+        }
     }
     drop(transport);
     write_summary(run_dir, &summary, learner)?;

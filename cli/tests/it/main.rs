@@ -2,6 +2,7 @@
 //! a file of this directory, and [`harness`] is what they share.
 
 mod bad_input;
+mod distributed;
 mod equations;
 mod evaluation;
 mod faults;

@@ -43,7 +43,9 @@ mod stats;
 mod teardown;
 mod view;
 
-pub use children::{ChildActor, Children, Reaped, Spawner, SupervisorError};
+pub use children::{
+    ChildActor, Children, Reaped, Spawner, SupervisorError, describe_status, signal,
+};
 pub use sessions::{ActorSession, IpcSummary, LeaveReport};
 use sessions::{Archived, Reservation, Slot};
 use uavnes_wire::signals;
@@ -93,6 +95,9 @@ pub struct IpcOptions {
     pub spawner: Option<Spawner>,
     /// Actors to spawn at start.
     pub actors: u32,
+    /// The roster is empty (a lockstep round cannot close) until this many actors are live
+    /// for the first time: remote actors join later than spawned ones.
+    pub min_actors: u32,
 }
 
 /// What the learner does with one batch (rows valid only during the call).
@@ -146,6 +151,8 @@ pub struct IpcTransport {
     respawn_queue: Vec<u32>,
     /// Ids whose actor died with its respawns used up.
     exhausted: Vec<u32>,
+    /// Live actors the first roster waits for (0 once reached).
+    min_actors: std::cell::Cell<u32>,
 }
 
 impl IpcTransport {
@@ -223,6 +230,7 @@ impl IpcTransport {
             max_respawns: opts.config.ipc.max_respawns,
             respawn_queue: Vec::new(),
             exhausted: Vec::new(),
+            min_actors: std::cell::Cell::new(opts.min_actors),
             params,
         };
         if leftovers > 0 {
@@ -556,7 +564,12 @@ impl Source for IpcTransport {
     }
 
     fn roster(&self) -> Vec<u32> {
-        self.live_actor_ids()
+        let ids = self.live_actor_ids();
+        if ids.len() < self.min_actors.get() as usize {
+            return Vec::new();
+        }
+        self.min_actors.set(0);
+        ids
     }
 }
 

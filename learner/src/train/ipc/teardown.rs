@@ -9,6 +9,13 @@ impl IpcTransport {
     /// after the end), waits for their `Leave`s and for the spawned processes to exit
     /// (SIGTERM / SIGKILL after `grace`), drops the services and removes the run's files.
     pub fn finish(&mut self, grace: Duration) -> IpcSummary {
+        self.finish_then(grace, &mut || {})
+    }
+
+    /// [`Self::finish`], calling `before_cleanup` once the actors are gone and the services
+    /// dropped, before the run's files are removed: where other nodes of this process (the
+    /// network hub, which relays the remote actors' last batches and Leaves) stop.
+    pub fn finish_then(&mut self, grace: Duration, before_cleanup: &mut dyn FnMut()) -> IpcSummary {
         self.shutting_down = true;
         let mut summary = IpcSummary {
             run: self.run.to_string(),
@@ -49,6 +56,7 @@ impl IpcTransport {
             }
             self.wire = None; // ports, then the node
         }
+        before_cleanup();
         let ok = uavnes_wire::run::remove_run_files_if_last(&self.run, Duration::from_secs(2));
         if !ok {
             let alive = uavnes_wire::run_nodes(&self.run)

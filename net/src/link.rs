@@ -1,0 +1,178 @@
+//! Zenoh sessions of a run: the learner's (listening) and a gateway's (connecting), their key
+//! expressions, and the endpoint syntax of the command line.
+//!
+//! Key expressions of run `<run>`:
+//!
+//! | key | from | to |
+//! |---|---|---|
+//! | `uavnes/<run>/up` | every gateway | the hub (Hello, Control, Batch, Gone, Ping/Pong, Bye) |
+//! | `uavnes/<run>/down/<host>` | the hub | one gateway (Welcome, Refused, Control, Credit, Pong) |
+//! | `uavnes/<run>/all` | the hub | every gateway, once per host (Weights, Ping, Control Shutdown) |
+//!
+//! Scouting is off: a session talks only to the endpoints it is given, never to peers it finds
+//! on the network by multicast.
+
+use std::path::Path;
+use std::time::Duration;
+
+use uavnes_wire::RunId;
+use zenoh::{Session, Wait};
+
+/// A TCP endpoint as Zenoh writes it: `tcp/HOST:PORT`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Endpoint(String);
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error(
+        "endpoint {0:?}: expected PORT, HOST:PORT or tcp/HOST:PORT (tls/HOST:PORT with the tls feature)"
+    )]
+    Endpoint(String),
+    #[error("zenoh config {path}: {reason}")]
+    Config { path: String, reason: String },
+    #[error("cannot {what} {endpoint}: {reason}")]
+    Open {
+        what: &'static str,
+        endpoint: String,
+        reason: String,
+    },
+}
+
+impl Endpoint {
+    /// `PORT` (127.0.0.1), `HOST:PORT` or `PROTO/HOST:PORT` (`tcp`, or `tls` with the feature).
+    pub fn parse(s: &str) -> Result<Endpoint, LinkError> {
+        let bad = || LinkError::Endpoint(s.to_string());
+        let (proto, addr) = match s.split_once('/') {
+            Some((p, a)) => (p, a.to_string()),
+            None if s.parse::<u16>().is_ok() => ("tcp", format!("127.0.0.1:{s}")),
+            None => ("tcp", s.to_string()),
+        };
+        if proto != "tcp" && !(cfg!(feature = "tls") && proto == "tls") {
+            return Err(bad());
+        }
+        let (host, port) = addr.rsplit_once(':').ok_or_else(bad)?;
+        let port_ok = port.parse::<u16>().is_ok();
+        if host.is_empty() || !port_ok || host.contains(char::is_whitespace) {
+            return Err(bad());
+        }
+        Ok(Endpoint(format!("{proto}/{addr}")))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// True for 127.0.0.0/8, ::1 and localhost.
+    pub fn is_loopback(&self) -> bool {
+        let host = self.host();
+        host == "localhost"
+            || host
+                .trim_matches(|c| c == '[' || c == ']')
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback())
+    }
+
+    fn host(&self) -> &str {
+        let addr = self.0.split_once('/').map_or(&*self.0, |(_, a)| a);
+        addr.rsplit_once(':').map_or(addr, |(h, _)| h)
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+pub fn up_key(run: &RunId) -> String {
+    format!("uavnes/{run}/up")
+}
+
+pub fn down_key(run: &RunId, host: &str) -> String {
+    format!("uavnes/{run}/down/{host}")
+}
+
+pub fn all_key(run: &RunId) -> String {
+    format!("uavnes/{run}/all")
+}
+
+fn config(extra: Option<&Path>) -> Result<zenoh::Config, LinkError> {
+    let mut cfg = match extra {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| LinkError::Config {
+            path: p.display().to_string(),
+            reason: e.to_string(),
+        })?,
+        None => zenoh::Config::default(),
+    };
+    let set = |cfg: &mut zenoh::Config, k: &str, v: &str| {
+        cfg.insert_json5(k, v).map_err(|e| LinkError::Config {
+            path: extra.map_or("(built in)".into(), |p| p.display().to_string()),
+            reason: format!("{k}: {e}"),
+        })
+    };
+    set(&mut cfg, "scouting/multicast/enabled", "false")?;
+    set(&mut cfg, "scouting/gossip/enabled", "false")?;
+    Ok(cfg)
+}
+
+/// The learner's session: listens on `ep`, connects nowhere.
+pub fn listen(ep: &Endpoint, extra: Option<&Path>) -> Result<Session, LinkError> {
+    let mut cfg = config(extra)?;
+    let open = |reason: String| LinkError::Open {
+        what: "listen on",
+        endpoint: ep.to_string(),
+        reason,
+    };
+    cfg.insert_json5("mode", "\"peer\"")
+        .map_err(|e| open(e.to_string()))?;
+    cfg.insert_json5("listen/endpoints", &format!("[\"{ep}\"]"))
+        .map_err(|e| open(e.to_string()))?;
+    cfg.insert_json5("listen/exit_on_failure", "true")
+        .map_err(|e| open(e.to_string()))?;
+    zenoh::open(cfg).wait().map_err(|e| open(e.to_string()))
+}
+
+/// A gateway's session: a client of the learner at `ep`, trying for `timeout` at start.
+pub fn connect(
+    ep: &Endpoint,
+    extra: Option<&Path>,
+    timeout: Duration,
+) -> Result<Session, LinkError> {
+    let mut cfg = config(extra)?;
+    let open = |reason: String| LinkError::Open {
+        what: "connect to",
+        endpoint: ep.to_string(),
+        reason,
+    };
+    cfg.insert_json5("mode", "\"client\"")
+        .map_err(|e| open(e.to_string()))?;
+    cfg.insert_json5("connect/endpoints", &format!("[\"{ep}\"]"))
+        .map_err(|e| open(e.to_string()))?;
+    cfg.insert_json5("connect/timeout_ms", &timeout.as_millis().to_string())
+        .map_err(|e| open(e.to_string()))?;
+    zenoh::open(cfg).wait().map_err(|e| open(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_parse_or_say_why() {
+        assert_eq!(
+            Endpoint::parse("7447").unwrap().as_str(),
+            "tcp/127.0.0.1:7447"
+        );
+        assert_eq!(
+            Endpoint::parse("10.0.0.2:7447").unwrap().as_str(),
+            "tcp/10.0.0.2:7447"
+        );
+        let e = Endpoint::parse("tcp/[::1]:9").unwrap();
+        assert!(e.is_loopback());
+        assert!(Endpoint::parse("localhost:1").unwrap().is_loopback());
+        assert!(!Endpoint::parse("0.0.0.0:1").unwrap().is_loopback());
+        for bad in ["", "udp/1.2.3.4:5", "host", "host:99999", ":80", "tcp/x"] {
+            assert!(Endpoint::parse(bad).is_err(), "{bad}");
+        }
+    }
+}
