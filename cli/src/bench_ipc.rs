@@ -13,6 +13,10 @@
 //!   straight into the ring;
 //! - **crossbeam channel**: the batch `Vec<f32>` moves through a bounded channel (buffers are
 //!   recycled), in process: the upper bound for anything that crosses threads;
+//! - **zenoh**: what crosses hosts (the gateway's path): one client session per actor over
+//!   loopback TCP to a listening consumer session, the same serialisation as the socket,
+//!   reliable with blocking congestion control; CPU per row counts the whole process, since
+//!   Zenoh's runtime threads do the transport's work;
 //! - **memcpy**: one thread copying a prepared batch into the ring: the bandwidth reference.
 //!
 //! Latency is from the loan (the producer starts writing the batch) to the end of the
@@ -436,6 +440,161 @@ fn iox(
 
 const UDS_HEADER: usize = 4 + 8 + 4 + 8 + 8;
 
+/// Fills `rows` as a rollout would (the loan time stamped into the first two values) and
+/// appends the batch to `buf` the way a serialising transport must: header (actor, sequence
+/// number, rows, policy version, send time), then the values, all little-endian.
+fn serialise_batch(buf: &mut Vec<u8>, rows: &mut [f32], id: u32, seq: u64, batch_rows: usize) {
+    let s = stamp(monotonic_ns());
+    rows.fill(seq as f32);
+    rows[0] = s[0];
+    rows[1] = s[1];
+    buf.extend_from_slice(&id.to_le_bytes());
+    buf.extend_from_slice(&seq.to_le_bytes());
+    buf.extend_from_slice(&(batch_rows as u32).to_le_bytes());
+    buf.extend_from_slice(&0u64.to_le_bytes()); // policy version
+    buf.extend_from_slice(&monotonic_ns().to_le_bytes());
+    let at = buf.len();
+    buf.resize(at + 4 * rows.len(), 0);
+    for (dst, x) in buf[at..].chunks_exact_mut(4).zip(rows.iter()) {
+        dst.copy_from_slice(&x.to_le_bytes());
+    }
+}
+
+/// What the consumer reads back from a serialised batch: (actor, seq, send time, values).
+fn deserialise_header(msg: &[u8]) -> (u32, u64, u64, &[u8]) {
+    let id = u32::from_le_bytes(msg[0..4].try_into().expect("4 bytes"));
+    let seq = u64::from_le_bytes(msg[4..12].try_into().expect("8 bytes"));
+    let sent = u64::from_le_bytes(msg[24..32].try_into().expect("8 bytes"));
+    (id, seq, sent, &msg[UDS_HEADER..])
+}
+
+/// The loan time the producer stamped into the first two values.
+fn loan_time_le(body: &[u8]) -> u64 {
+    u64::from(u32::from_le_bytes(body[0..4].try_into().expect("4")))
+        | (u64::from(u32::from_le_bytes(body[4..8].try_into().expect("4"))) << 32)
+}
+
+/// CPU time of the whole process, ns (Zenoh moves data on its own runtime's threads).
+fn process_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Zenoh over loopback TCP, as a gateway relays: each actor thread has a client session of
+/// its own (a remote host), the consumer a listening one; reliable, blocking congestion
+/// control (what the gateway uses). CPU per row is the whole process's (Zenoh's runtime
+/// threads do the transport's work).
+fn zenoh_tcp(
+    spec: &BenchSpec,
+    actors: usize,
+    batch_rows: usize,
+    duration: Duration,
+    period: Option<Duration>,
+    ring: &mut Ring,
+) -> anyhow::Result<(Tally, u64, Vec<f64>)> {
+    use zenoh::Wait;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let ep = uavnes_net::Endpoint::parse(&port.to_string())?;
+    let server = uavnes_net::link::listen(&ep, None)?;
+    let key = format!("uavnes-bench/{}/rows", bench_run_id("z"));
+    let sub = server
+        .declare_subscriber(&key)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("zenoh subscriber: {e}"))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut producers = Vec::new();
+    let row_len = spec.row_len;
+    for id in 0..actors as u32 {
+        let session = uavnes_net::link::connect(&ep, None, Duration::from_secs(5))?;
+        let (stop, key) = (stop.clone(), key.clone());
+        producers.push(thread::spawn(move || {
+            let publisher = session
+                .declare_publisher(key)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .wait()
+                .expect("zenoh publisher");
+            let mut rows = vec![0f32; batch_rows * row_len];
+            let mut buf: Vec<u8> = Vec::with_capacity(UDS_HEADER + 4 * rows.len());
+            let mut seq = 0u64;
+            let mut next = Instant::now();
+            while !stop.load(Ordering::Relaxed) {
+                if let Some(d) = period {
+                    let now = Instant::now();
+                    if now < next {
+                        thread::sleep(next - now);
+                    }
+                    next += d;
+                }
+                buf.clear();
+                serialise_batch(&mut buf, &mut rows, id, seq, batch_rows);
+                if publisher.put(buf.clone()).wait().is_err() {
+                    break;
+                }
+                seq += 1;
+            }
+            drop(publisher);
+            let _ = session.close().wait();
+        }));
+    }
+    let mut tally = Tally::new(actors);
+    let mut send_lat = Vec::new();
+    let mut next_seq = vec![0u64; actors];
+    let mut lost = 0;
+    let warm = Instant::now() + Duration::from_millis(300);
+    let mut warming = true;
+    let end_at = warm + duration;
+    let mut cpu0 = 0;
+    loop {
+        let now = Instant::now();
+        if warming && now >= warm {
+            warming = false;
+            tally = Tally::new(actors);
+            send_lat.clear();
+            cpu0 = process_cpu_ns();
+        }
+        if now >= end_at {
+            break;
+        }
+        let Some(sample) = sub
+            .recv_timeout(Duration::from_millis(10))
+            .map_err(|e| anyhow::anyhow!("zenoh receive: {e}"))?
+        else {
+            continue;
+        };
+        let recv = monotonic_ns();
+        let bytes = sample.payload().to_bytes();
+        let (id, seq, sent, body) = deserialise_header(&bytes);
+        let i = id as usize;
+        if seq != next_seq[i] {
+            lost += 1;
+        }
+        next_seq[i] = seq + 1;
+        ring.push_le(body);
+        if !warming {
+            tally.add(i, body.len() / 4 / row_len, loan_time_le(body));
+            if period.is_some() {
+                send_lat.push(recv.saturating_sub(sent) as f64 / 1e3);
+            }
+        }
+    }
+    tally.cpu_ns = process_cpu_ns().saturating_sub(cpu0);
+    stop.store(true, Ordering::SeqCst);
+    // Producers blocked in a put are freed by the subscriber going away.
+    drop(sub);
+    for h in producers {
+        let _ = h.join();
+    }
+    let _ = server.close().wait();
+    Ok((tally, lost, send_lat))
+}
+
 /// Unix-domain sockets with a length-prefixed little-endian serialisation.
 fn uds(
     spec: &BenchSpec,
@@ -469,23 +628,10 @@ fn uds(
                     }
                     next += d;
                 }
-                let s = stamp(monotonic_ns());
-                rows.fill(seq as f32);
-                rows[0] = s[0];
-                rows[1] = s[1];
-                // Serialise: length, header, values, all little-endian.
+                // Length, then the serialised batch.
                 buf.clear();
                 buf.extend_from_slice(&((UDS_HEADER + 4 * n) as u32).to_le_bytes());
-                buf.extend_from_slice(&id.to_le_bytes());
-                buf.extend_from_slice(&seq.to_le_bytes());
-                buf.extend_from_slice(&(batch_rows as u32).to_le_bytes());
-                buf.extend_from_slice(&0u64.to_le_bytes()); // policy version
-                buf.extend_from_slice(&monotonic_ns().to_le_bytes());
-                let at = buf.len();
-                buf.resize(at + 4 * n, 0);
-                for (dst, x) in buf[at..].chunks_exact_mut(4).zip(&rows) {
-                    dst.copy_from_slice(&x.to_le_bytes());
-                }
+                serialise_batch(&mut buf, &mut rows, id, seq, batch_rows);
                 if w.write_all(&buf).is_err() {
                     break;
                 }
@@ -540,15 +686,12 @@ fn uds(
             msg.resize(u32::from_le_bytes(len) as usize, 0);
             readers[i].read_exact(&mut msg)?;
             let recv = monotonic_ns();
-            let seq = u64::from_le_bytes(msg[4..12].try_into().expect("8 bytes"));
-            let sent = u64::from_le_bytes(msg[24..32].try_into().expect("8 bytes"));
+            let (_, seq, sent, body) = deserialise_header(&msg);
             if seq != next_seq[i] {
                 lost += 1;
             }
             next_seq[i] = seq + 1;
-            let body = &msg[UDS_HEADER..];
-            let loan = u64::from(u32::from_le_bytes(body[0..4].try_into().expect("4")))
-                | (u64::from(u32::from_le_bytes(body[4..8].try_into().expect("4"))) << 32);
+            let loan = loan_time_le(body);
             ring.push_le(body);
             tally.add(i, body.len() / 4 / row_len, loan);
             if period.is_some() {
@@ -807,7 +950,7 @@ pub fn run(spec: &BenchSpec, mut progress: impl FnMut(&str)) -> anyhow::Result<B
     for &rows in &spec.batch_rows {
         let mut memcpys = Vec::new();
         for &actors in &spec.actors {
-            let mut by: [Vec<Throughput>; 3] = Default::default();
+            let mut by: [Vec<Throughput>; 4] = Default::default();
             let mut mc = Vec::new();
             let on = |name: &str| spec.transports.iter().any(|t| t == name);
             for _ in 0..rounds {
@@ -823,6 +966,10 @@ pub fn run(spec: &BenchSpec, mut progress: impl FnMut(&str)) -> anyhow::Result<B
                 if on("channel") {
                     let (t, lost, _) = channel(spec, actors, rows, slice, &mut ring)?;
                     by[2].push(t.finish("crossbeam", rows, spec.row_len, lost));
+                }
+                if on("zenoh") {
+                    let (t, lost, _) = zenoh_tcp(spec, actors, rows, slice, None, &mut ring)?;
+                    by[3].push(t.finish("zenoh", rows, spec.row_len, lost));
                 }
             }
             let mc_median = percentile(&mut mc, 0.5);
@@ -850,11 +997,14 @@ pub fn run(spec: &BenchSpec, mut progress: impl FnMut(&str)) -> anyhow::Result<B
         .find(|&&r| r == 64)
         .unwrap_or(&spec.batch_rows[0]);
     let period = Some(Duration::from_millis(2));
-    for name in ["iceoryx2", "unix socket"] {
-        let (mut t, _, mut sl) = if name == "iceoryx2" {
-            iox(spec, 1, rows, d, period, &mut ring)?
-        } else {
-            uds(spec, 1, rows, d, period, &mut ring)?
+    for name in ["iceoryx2", "unix socket", "zenoh"] {
+        if name == "zenoh" && !spec.transports.iter().any(|t| t == "zenoh") {
+            continue;
+        }
+        let (mut t, _, mut sl) = match name {
+            "iceoryx2" => iox(spec, 1, rows, d, period, &mut ring)?,
+            "unix socket" => uds(spec, 1, rows, d, period, &mut ring)?,
+            _ => zenoh_tcp(spec, 1, rows, d, period, &mut ring)?,
         };
         let u = Unloaded {
             transport: name,

@@ -232,6 +232,8 @@ struct State {
     next_ping: Instant,
     /// Hosts that left or were lost.
     finished: Vec<HostView>,
+    /// Nonces of Hellos told to retry (said once each).
+    told_retry: Vec<u64>,
     /// Last: the ports above go before their node.
     node: Node<ipc::Service>,
 }
@@ -268,6 +270,7 @@ fn serve(
         messages: Vec::new(),
         next_ping: Instant::now(),
         finished: Vec::new(),
+        told_retry: Vec::new(),
         node,
     };
     s.say(format!("listening for gateways on {}", s.opts.listen));
@@ -421,10 +424,20 @@ impl State {
         nonce: u64,
     ) {
         let refuse_as = |s: &mut State, retry: bool, reason: String| {
-            s.refused += 1;
-            s.say(format!(
-                "refused gateway {host:?} (pid {gateway_pid}): {reason}"
-            ));
+            // A gateway told to retry asks every half second: one line for it.
+            let first = !retry || !s.told_retry.contains(&nonce);
+            if retry && first {
+                if s.told_retry.len() >= 64 {
+                    s.told_retry.remove(0);
+                }
+                s.told_retry.push(nonce);
+            }
+            if first {
+                s.refused += 1;
+                s.say(format!(
+                    "refused gateway {host:?} (pid {gateway_pid}): {reason}"
+                ));
+            }
             let mut buf = Vec::new();
             Frame::Refused {
                 nonce,

@@ -25,8 +25,12 @@ pub struct BenchIpcArgs {
     /// Rows per batch to measure.
     #[arg(long, value_delimiter = ',', default_value = "16,64,256")]
     pub batch_rows: Vec<usize>,
-    /// Transports to measure (iceoryx2, socket, channel).
-    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,socket,channel")]
+    /// Transports to measure (iceoryx2, socket, channel, zenoh).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "iceoryx2,socket,channel,zenoh"
+    )]
     pub transports: Vec<String>,
     /// Rows of the learner's ring (default: the config's replay.capacity).
     #[arg(long)]
@@ -55,8 +59,8 @@ pub fn run(args: &BenchIpcArgs) -> anyhow::Result<()> {
     );
     for t in &args.transports {
         anyhow::ensure!(
-            ["iceoryx2", "socket", "channel"].contains(&t.as_str()),
-            "--transports: unknown transport {t:?} (iceoryx2, socket, channel)"
+            ["iceoryx2", "socket", "channel", "zenoh"].contains(&t.as_str()),
+            "--transports: unknown transport {t:?} (iceoryx2, socket, channel, zenoh)"
         );
     }
     let layout = super::extensions().spec(&c).layout;
@@ -251,6 +255,34 @@ pub fn table(r: &BenchResult) -> String {
                 t.cpu_ns_per_row / iox.cpu_ns_per_row
             )),
         );
+    }
+    if r.throughput.iter().any(|t| t.transport == "zenoh") {
+        let _ = writeln!(
+            s,
+            "\nZenoh over loopback TCP (what crosses hosts; CPU is the whole process's, Zenoh's runtime threads included):\n"
+        );
+        let _ = writeln!(
+            s,
+            "| batch rows | actors | zenoh rows/s | GB/s | p50 / p99 µs | CPU ns/row | iox / zenoh | socket / zenoh |"
+        );
+        let _ = writeln!(s, "|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for z in r.throughput.iter().filter(|t| t.transport == "zenoh") {
+            let iox = find("iceoryx2", z.actors, z.batch_rows);
+            let sock = find("unix socket", z.actors, z.batch_rows);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.0} | {:.2} | {:.0} / {:.0} | {:.0} | {} | {} |",
+                z.batch_rows,
+                z.actors,
+                z.rows_per_s,
+                z.gb_per_s,
+                z.latency_p50_us,
+                z.latency_p99_us,
+                z.cpu_ns_per_row,
+                dash(iox, &|t| format!("{:.1}x", t.rows_per_s / z.rows_per_s)),
+                dash(sock, &|t| format!("{:.1}x", t.rows_per_s / z.rows_per_s)),
+            );
+        }
     }
     let _ = writeln!(
         s,

@@ -243,9 +243,16 @@ impl IpcTransport {
         wire.weights.update_connections()?;
         self.failed_before_join = None;
         let n = self.live_actor_ids().len();
+        // The network hub's pids have bit 31 set (no local pid has it).
+        let how = if spawned {
+            ""
+        } else if pid & 0x8000_0000 != 0 {
+            ", through a gateway"
+        } else {
+            ", started by hand"
+        };
         self.say(format!(
-            "actor {actor_id} (pid {pid}{}) joined; {n} actor(s)",
-            if spawned { "" } else { ", started by hand" }
+            "actor {actor_id} (pid {pid}{how}) joined; {n} actor(s)"
         ));
         Ok(())
     }
