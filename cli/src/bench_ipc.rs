@@ -502,7 +502,8 @@ fn zenoh_tcp(
         .local_addr()?
         .port();
     let ep = uavnes_net::Endpoint::parse(&port.to_string())?;
-    let server = uavnes_net::link::listen(&ep, None)?;
+    let lease = Duration::from_secs(10);
+    let server = uavnes_net::link::listen(&ep, None, lease)?;
     let key = format!("uavnes-bench/{}/rows", bench_run_id("z"));
     let sub = server
         .declare_subscriber(&key)
@@ -512,7 +513,7 @@ fn zenoh_tcp(
     let mut producers = Vec::new();
     let row_len = spec.row_len;
     for id in 0..actors as u32 {
-        let session = uavnes_net::link::connect(&ep, None, Duration::from_secs(5))?;
+        let session = uavnes_net::link::connect(&ep, None, Duration::from_secs(5), lease)?;
         let (stop, key) = (stop.clone(), key.clone());
         producers.push(thread::spawn(move || {
             let publisher = session

@@ -43,8 +43,9 @@ pub struct GatewayOptions {
     pub key: Key,
     pub params: WireParams,
     pub n_params: usize,
-    /// How to start this host's actors, and their ids.
-    pub spawn: Option<(Spawner, Vec<u32>)>,
+    /// How to start this host's actors, the ids this host may run, and how many of them to
+    /// start (`uavnes scale --host` moves that number within the ids).
+    pub spawn: Option<(Spawner, Vec<u32>, usize)>,
     pub zenoh_config: Option<PathBuf>,
     pub peer_timeout: Duration,
     pub heartbeat: Duration,
@@ -138,6 +139,7 @@ pub fn run(opts: GatewayOptions) -> Result<GatewayReport, GatewayError> {
         &opts.connect,
         opts.zenoh_config.as_deref(),
         opts.join_timeout,
+        opts.peer_timeout,
     )?;
     let (tx, rx) = mpsc::channel::<Vec<u8>>();
     let mut subs = Vec::new();
@@ -172,11 +174,11 @@ pub fn run(opts: GatewayOptions) -> Result<GatewayReport, GatewayError> {
         publish_weights(&weights_pub, &w, &limits)?;
     }
     let mut children = None;
-    if let Some((spawner, ids)) = &opts.spawn {
+    if let Some((spawner, ids, start)) = &opts.spawn {
         let mut spawner = spawner.clone();
         spawner.seed = run_seed;
         let mut c = Children::new(spawner);
-        for &id in ids {
+        for &id in ids.iter().take(*start) {
             c.spawn(id, 0)?;
         }
         children = Some(c);
@@ -503,12 +505,74 @@ impl Gateway {
             Control::Shutdown => {
                 self.begin_shutdown();
             }
+            Control::Scale {
+                target_actors, pid, ..
+            } => {
+                let (heading, accepted) = self.scale_to(target_actors as usize)?;
+                self.control_up(Control::ScaleAnswer {
+                    pid,
+                    target_actors: heading as u32,
+                    accepted,
+                });
+            }
             Control::Refuse { .. } | Control::Stop { .. } => {
                 self.control.send(c)?;
             }
             _ => {}
         }
         Ok(())
+    }
+
+    /// Starts or stops this host's actors towards `target`, within its ids (`--ids`); returns
+    /// the count it heads for and whether it could.
+    fn scale_to(&mut self, target: usize) -> Result<(usize, bool), GatewayError> {
+        let Some((_, ids, _)) = &self.opts.spawn else {
+            eprintln!(
+                "uavnes: gateway {}: scale: it was started without --ids",
+                self.opts.host
+            );
+            return Ok((0, false));
+        };
+        let ids = ids.clone();
+        if self.shutting_down.is_some() {
+            return Ok((0, false));
+        }
+        let c = self.children.as_mut().expect("children exist with --ids");
+        let running: Vec<u32> = ids
+            .iter()
+            .copied()
+            .filter(|&id| c.by_id(id).is_some_and(|ch| ch.stop_requested.is_none()))
+            .collect();
+        let heading = target.min(ids.len());
+        if heading > running.len() {
+            let start: Vec<u32> = ids
+                .iter()
+                .copied()
+                .filter(|&id| c.by_id(id).is_none())
+                .take(heading - running.len())
+                .collect();
+            for &id in &start {
+                c.spawn(id, 0)?;
+            }
+            eprintln!(
+                "uavnes: gateway {}: scale to {heading}: starting actor(s) {start:?}",
+                self.opts.host
+            );
+        } else if heading < running.len() {
+            let stop = running[heading..].to_vec();
+            let now = Instant::now();
+            for &id in &stop {
+                if let Some(ch) = c.by_id_mut(id) {
+                    ch.stop_requested.get_or_insert(now);
+                }
+                self.control.send(Control::Stop { actor_id: id })?;
+            }
+            eprintln!(
+                "uavnes: gateway {}: scale to {heading}: stopping actor(s) {stop:?}",
+                self.opts.host
+            );
+        }
+        Ok((heading, heading == target))
     }
 
     /// Control messages of this host's actors go to the learner (Leave after their batches).

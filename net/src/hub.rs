@@ -29,9 +29,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::{Node, ipc};
 use serde::Serialize;
 use uavnes_wire::{
-    ANY_ACTOR, Control, ControlClient, ControlMsg, NodeRole, Recv, RefuseReason, RunId,
-    SignalHandlingMode, TransitionHeader, TransitionPublisher, WeightsSubscriber, WireParams,
-    monotonic_ns,
+    ANY_ACTOR, Control, ControlClient, ControlMsg, HostStats, HostsPublisher, MAX_HOSTS_SHOWN,
+    NodeRole, Recv, RefuseReason, RunId, SignalHandlingMode, TransitionHeader, TransitionPublisher,
+    WeightsSubscriber, WireParams, monotonic_ns,
 };
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -47,6 +47,8 @@ use crate::link::{self, Endpoint};
 pub const TICK: Duration = Duration::from_millis(1);
 /// Frames handled per wake before the iceoryx2 side is looked at again.
 const FRAMES_PER_WAKE: usize = 256;
+/// How often the hosts' figures go out to `uavnes inspect`.
+const HOSTS_STATS_EVERY: Duration = Duration::from_millis(500);
 /// Most hosts (bounded by the pids [`relay_pid`] can make).
 pub const MAX_HOSTS: usize = 256;
 
@@ -69,6 +71,8 @@ pub struct HubOptions {
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct HostView {
     pub host: String,
+    /// The hub's number for it (`uavnes scale --host` addresses it).
+    pub index: u32,
     pub gateway_pid: u32,
     pub actors: Vec<u32>,
     pub batches: u64,
@@ -115,7 +119,11 @@ impl Hub {
     /// Listens (an error if the address is taken), then serves gateways on a thread of its
     /// own. Start it after the learner's services exist.
     pub fn start(opts: HubOptions) -> Result<Hub, HubError> {
-        let session = link::listen(&opts.listen, opts.zenoh_config.as_deref())?;
+        let session = link::listen(
+            &opts.listen,
+            opts.zenoh_config.as_deref(),
+            opts.peer_timeout,
+        )?;
         let up = session
             .declare_subscriber(link::up_key(&opts.run))
             .wait()
@@ -232,6 +240,7 @@ struct State {
     next_ping: Instant,
     /// Hosts that left or were lost.
     finished: Vec<HostView>,
+    next_hosts_stats: Instant,
     /// Nonces of Hellos told to retry (said once each).
     told_retry: Vec<u64>,
     /// Last: the ports above go before their node.
@@ -250,6 +259,7 @@ fn serve(
         uavnes_wire::create_node_with(&opts.run, NodeRole::Relay, SignalHandlingMode::Disabled)?;
     let control = ControlClient::open(&node, &opts.run, &opts.params)?;
     let weights = WeightsSubscriber::open(&node, &opts.run, &opts.params, Some(opts.n_params))?;
+    let hosts_stats = HostsPublisher::create(&node, &opts.run)?;
     let mut s = State {
         limits: Limits {
             max_batch_values: opts.params.max_batch_rows * opts.params.row_len,
@@ -270,6 +280,7 @@ fn serve(
         messages: Vec::new(),
         next_ping: Instant::now(),
         finished: Vec::new(),
+        next_hosts_stats: Instant::now(),
         told_retry: Vec::new(),
         node,
     };
@@ -320,6 +331,10 @@ fn serve(
         s.flush()?;
         s.housekeeping();
         s.publish_view();
+        if s.next_hosts_stats <= Instant::now() {
+            s.next_hosts_stats = Instant::now() + HOSTS_STATS_EVERY;
+            hosts_stats.publish(&s.host_stats())?;
+        }
     }
     // Actors of hosts still connected: their publishers go with this thread.
     for h in &mut s.hosts {
@@ -513,6 +528,7 @@ impl State {
             asking: Vec::new(),
             view: HostView {
                 host: host.to_string(),
+                index,
                 gateway_pid,
                 state: "connected".into(),
                 ..Default::default()
@@ -630,6 +646,7 @@ impl State {
                     None => self.tell_learner(leave.decode().expect("encoded here")),
                 }
             }
+            Control::ScaleAnswer { .. } => self.tell_learner(c),
             other => self.drop_frame(format!("control message {other:?} from a gateway")),
         }
     }
@@ -760,6 +777,27 @@ impl State {
                         self.send_host(i, &Frame::Control { token, msg });
                     }
                 }
+                Control::Scale {
+                    target_actors,
+                    pid,
+                    host,
+                } if host != 0 => match self.hosts.iter().position(|h| h.index + 1 == host) {
+                    Some(i) => {
+                        let token = self.hosts[i].token;
+                        self.send_host(
+                            i,
+                            &Frame::Control {
+                                token,
+                                msg: ControlMsg::from(c),
+                            },
+                        );
+                    }
+                    None => self.tell_learner(Control::ScaleAnswer {
+                        pid,
+                        target_actors,
+                        accepted: false,
+                    }),
+                },
                 Control::Shutdown => {
                     let mut buf = Vec::new();
                     Frame::Control {
@@ -892,6 +930,45 @@ impl State {
                 k += 1;
             }
         }
+    }
+
+    /// The hosts for `uavnes inspect`: connected ones first, then those that left or were lost.
+    fn host_stats(&self) -> HostStats {
+        let mut st = HostStats {
+            frames_dropped: self.frames_dropped,
+            gateways_refused: self.refused,
+            ..HostStats::default()
+        };
+        let connected = self.hosts.iter().map(|h| {
+            let mut v = h.view.clone();
+            v.actors = h.actors.keys().copied().collect();
+            v
+        });
+        let all: Vec<HostView> = connected
+            .chain(self.finished.iter().rev().cloned())
+            .collect();
+        for (rec, v) in st.hosts.iter_mut().zip(&all) {
+            rec.set_host(&v.host);
+            rec.gateway_pid = v.gateway_pid;
+            rec.index = v.index;
+            rec.state = match v.state.as_str() {
+                "connected" => 0,
+                "left" => 1,
+                _ => 2,
+            };
+            rec.actors = v
+                .actors
+                .iter()
+                .filter(|&&a| a < 64)
+                .fold(0u64, |m, &a| m | (1 << a));
+            rec.batches = v.batches;
+            rec.rows = v.rows;
+            rec.bytes_in = v.bytes_in;
+            rec.bytes_out = v.bytes_out;
+            rec.rtt_us = v.rtt_us.unwrap_or(u64::MAX);
+        }
+        st.n_hosts = all.len().min(MAX_HOSTS_SHOWN) as u32;
+        st
     }
 
     fn publish_view(&mut self) {

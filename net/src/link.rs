@@ -96,7 +96,9 @@ pub fn all_key(run: &RunId) -> String {
     format!("uavnes/{run}/all")
 }
 
-fn config(extra: Option<&Path>) -> Result<zenoh::Config, LinkError> {
+/// Zenoh's link lease: a link silent this long is closed, which also frees a `put` blocked on
+/// it. Matched to `ipc.peer_timeout_ms`, the run's own liveness bound (Zenoh's default: 10 s).
+fn config(extra: Option<&Path>, lease: Duration) -> Result<zenoh::Config, LinkError> {
     let mut cfg = match extra {
         Some(p) => zenoh::Config::from_file(p).map_err(|e| LinkError::Config {
             path: p.display().to_string(),
@@ -112,12 +114,14 @@ fn config(extra: Option<&Path>) -> Result<zenoh::Config, LinkError> {
     };
     set(&mut cfg, "scouting/multicast/enabled", "false")?;
     set(&mut cfg, "scouting/gossip/enabled", "false")?;
+    let lease_ms = lease.as_millis().clamp(500, 600_000);
+    set(&mut cfg, "transport/link/tx/lease", &lease_ms.to_string())?;
     Ok(cfg)
 }
 
-/// The learner's session: listens on `ep`, connects nowhere.
-pub fn listen(ep: &Endpoint, extra: Option<&Path>) -> Result<Session, LinkError> {
-    let mut cfg = config(extra)?;
+/// The learner's session: listens on `ep`, connects nowhere; links silent for `lease` close.
+pub fn listen(ep: &Endpoint, extra: Option<&Path>, lease: Duration) -> Result<Session, LinkError> {
+    let mut cfg = config(extra, lease)?;
     let open = |reason: String| LinkError::Open {
         what: "listen on",
         endpoint: ep.to_string(),
@@ -132,13 +136,15 @@ pub fn listen(ep: &Endpoint, extra: Option<&Path>) -> Result<Session, LinkError>
     zenoh::open(cfg).wait().map_err(|e| open(e.to_string()))
 }
 
-/// A gateway's session: a client of the learner at `ep`, trying for `timeout` at start.
+/// A gateway's session: a client of the learner at `ep`, trying for `timeout` at start; links
+/// silent for `lease` close.
 pub fn connect(
     ep: &Endpoint,
     extra: Option<&Path>,
     timeout: Duration,
+    lease: Duration,
 ) -> Result<Session, LinkError> {
-    let mut cfg = config(extra)?;
+    let mut cfg = config(extra, lease)?;
     let open = |reason: String| LinkError::Open {
         what: "connect to",
         endpoint: ep.to_string(),

@@ -337,6 +337,17 @@ impl ControlClient {
     /// sent again every `RESEND` until answered (it is idempotent: a target, not a delta); this
     /// client must stay alive until then, since a request whose publisher left unread is lost.
     pub fn scale(&self, target_actors: u32, timeout: Duration) -> Result<ScaleAnswer, WireError> {
+        self.scale_host(0, target_actors, timeout)
+    }
+
+    /// [`Self::scale`] of the actors of one gateway (`host` = its [`crate::HostRecord::index`]
+    /// + 1), through the learner and its network hub.
+    pub fn scale_host(
+        &self,
+        host: u32,
+        target_actors: u32,
+        timeout: Duration,
+    ) -> Result<ScaleAnswer, WireError> {
         const RESEND: Duration = Duration::from_millis(500);
         let start = Instant::now();
         self.wait_connected(timeout)?;
@@ -344,7 +355,11 @@ impl ControlClient {
         let mut sent_at: Option<Instant> = None;
         loop {
             if sent_at.is_none_or(|t| t.elapsed() >= RESEND) {
-                self.send(Control::Scale { target_actors, pid })?;
+                self.send(Control::Scale {
+                    target_actors,
+                    pid,
+                    host,
+                })?;
                 sent_at = Some(Instant::now());
             }
             match self.receive()? {

@@ -11,6 +11,7 @@
 //! | `control/to_actors` | pub-sub | [`ControlMsg`] | learner -> actors |
 //! | `control` | event | created / dropped / dead / data | actors -> learner |
 //! | `stats` | pub-sub | [`LearnerStats`] | learner -> `uavnes inspect` |
+//! | `hosts` | pub-sub | [`HostStats`] | the learner's network hub -> `uavnes inspect` |
 //!
 //! The `space` event lets a publisher that knows (by its count of batches in flight) that the
 //! learner's buffer is full sleep until the learner takes one, instead of entering a `send`
@@ -101,7 +102,7 @@ pub use control::{Accepted, ControlClient, ControlServer, ScaleAnswer};
 pub use error::WireError;
 pub use iceoryx2::prelude::SignalHandlingMode;
 pub use qos::events;
-pub use stats::{StatsPublisher, StatsSubscriber};
+pub use stats::{HostsPublisher, HostsSubscriber, StatsPublisher, StatsSubscriber};
 pub use time::monotonic_ns;
 pub use transitions::{
     PublisherCounters, SendOutcome, SubscriberCounters, TransitionBatch, TransitionLoan,
@@ -109,8 +110,9 @@ pub use transitions::{
 };
 pub use types::{
     ANY_ACTOR, BatchExpectation, Control, ControlMsg, EpisodeRecord, EpisodeTotals, FORMAT_VERSION,
-    HeaderError, LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH, REJECT_CAUSES, RefuseReason,
-    RejectCause, TransitionHeader, WeightsHeader, validate_batch,
+    HeaderError, HostRecord, HostStats, LearnerStats, MAX_ACTORS, MAX_EPISODES_PER_BATCH,
+    MAX_HOSTS_SHOWN, REJECT_CAUSES, RefuseReason, RejectCause, TransitionHeader, WeightsHeader,
+    validate_batch,
 };
 pub use weights::{WeightsLoan, WeightsPublisher, WeightsReady, WeightsSubscriber};
 

@@ -12,13 +12,14 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use super::error::WireError;
-use super::types::{ControlMsg, LearnerStats, TransitionHeader, WeightsHeader};
+use super::types::{ControlMsg, HostStats, LearnerStats, TransitionHeader, WeightsHeader};
 use super::{RunId, WireParams};
 
 pub type TransitionsService = publish_subscribe::PortFactory<ipc::Service, [f32], TransitionHeader>;
 pub type WeightsService = publish_subscribe::PortFactory<ipc::Service, [f32], WeightsHeader>;
 pub type ControlService = publish_subscribe::PortFactory<ipc::Service, ControlMsg, ()>;
 pub type StatsService = publish_subscribe::PortFactory<ipc::Service, LearnerStats, ()>;
+pub type HostsService = publish_subscribe::PortFactory<ipc::Service, HostStats, ()>;
 pub type EventService = event::PortFactory<ipc::Service>;
 
 /// Event ids on the event services of a run.
@@ -65,6 +66,9 @@ pub fn control_to_actors_name(run: &RunId) -> String {
 }
 pub fn stats_name(run: &RunId) -> String {
     run.service_name("stats")
+}
+pub fn hosts_name(run: &RunId) -> String {
+    run.service_name("hosts")
 }
 
 fn service_name(name: &str) -> Result<ServiceName, WireError> {
@@ -419,12 +423,24 @@ pub fn open_stats(
     run: &RunId,
     _params: &WireParams,
 ) -> Result<StatsService, WireError> {
-    let name = stats_name(run);
+    open_latest::<LearnerStats>(node, stats_name(run))
+}
+
+/// `uavnes/<run>/hosts`: the network hub's [`HostStats`], history 1, newest only.
+pub fn open_hosts(node: &Node<ipc::Service>, run: &RunId) -> Result<HostsService, WireError> {
+    open_latest::<HostStats>(node, hosts_name(run))
+}
+
+/// A service that holds the newest of a plain-data snapshot for `uavnes inspect`.
+fn open_latest<T: iceoryx2::prelude::ZeroCopySend + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    name: String,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>, WireError> {
     let sn = service_name(&name)?;
     retry(
         || {
             node.service_builder(&sn)
-                .publish_subscribe::<LearnerStats>()
+                .publish_subscribe::<T>()
                 .max_publishers(2)
                 .max_subscribers(4)
                 .max_nodes(2 + SPARE_NODES)

@@ -526,10 +526,13 @@ pub enum Control {
         env_steps: u64,
         batches_delivered: u64,
     },
-    /// `pid`: the requesting process, which the answer is addressed to.
+    /// `pid`: the requesting process, which the answer is addressed to. `host` 0: the learner's
+    /// own actors; `h` > 0: the actors of the gateway the network hub numbers `h - 1`
+    /// ([`HostRecord::index`]), which the learner passes on to its hub.
     Scale {
         target_actors: u32,
         pid: u32,
+        host: u32,
     },
     /// The learner took a `Scale` of `pid`: it now heads for `target_actors` (the request capped
     /// at `ipc.max_actors`), or declined (`accepted` false: it spawns no actors, or shared
@@ -610,10 +613,15 @@ impl From<Control> for ControlMsg {
                 m.b = env_steps;
                 m.c = batches_delivered;
             }
-            Control::Scale { target_actors, pid } => {
+            Control::Scale {
+                target_actors,
+                pid,
+                host,
+            } => {
                 m.kind = kind::SCALE;
                 m.pid = pid;
                 m.a = u64::from(target_actors);
+                m.actor_id = host;
             }
             Control::ScaleAnswer {
                 pid,
@@ -705,6 +713,7 @@ impl ControlMsg {
                 return Ok(Control::Scale {
                     target_actors: self.target_actors()?,
                     pid: self.pid,
+                    host: self.actor_id,
                 });
             }
             kind::SCALE_ANSWER => {
@@ -942,6 +951,12 @@ mod tests {
             Control::Scale {
                 target_actors: 16,
                 pid: 7,
+                host: 0,
+            },
+            Control::Scale {
+                target_actors: 2,
+                pid: 7,
+                host: 3,
             },
             Control::ScaleAnswer {
                 pid: 7,
@@ -982,5 +997,99 @@ mod tests {
             pid: 1,
         });
         assert!(matches!(m.decode(), Err(HeaderError::TargetActors { .. })));
+    }
+}
+
+/// Hosts [`HostStats`] holds (a run with more shows the first ones).
+pub const MAX_HOSTS_SHOWN: usize = 16;
+
+/// One remote host (gateway) as the network hub sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("uavnes::HostRecord")]
+pub struct HostRecord {
+    /// The host name, UTF-8, zero-padded.
+    pub name: [u8; 64],
+    pub gateway_pid: u32,
+    /// 0 connected, 1 left, 2 lost.
+    pub state: u32,
+    /// The hub's number for the host (`uavnes scale --host` addresses it as `index + 1`).
+    pub index: u32,
+    pub reserved: u32,
+    /// Bit i: actor i is relayed through this host.
+    pub actors: u64,
+    pub batches: u64,
+    pub rows: u64,
+    pub bytes_in: u64,
+    pub bytes_out: u64,
+    /// Last round-trip time, µs; `u64::MAX` before the first.
+    pub rtt_us: u64,
+}
+
+impl Default for HostRecord {
+    fn default() -> HostRecord {
+        HostRecord {
+            name: [0; 64],
+            gateway_pid: 0,
+            state: 0,
+            index: 0,
+            reserved: 0,
+            actors: 0,
+            batches: 0,
+            rows: 0,
+            bytes_in: 0,
+            bytes_out: 0,
+            rtt_us: u64::MAX,
+        }
+    }
+}
+
+impl HostRecord {
+    /// The name (None when it is not UTF-8).
+    pub fn host(&self) -> Option<&str> {
+        let end = self.name.iter().position(|&b| b == 0).unwrap_or(64);
+        std::str::from_utf8(&self.name[..end]).ok()
+    }
+
+    pub fn set_host(&mut self, name: &str) {
+        let b = name.as_bytes();
+        let n = b.len().min(64);
+        self.name = [0; 64];
+        self.name[..n].copy_from_slice(&b[..n]);
+    }
+}
+
+/// `uavnes/<run>/hosts`: the hub's view of the remote hosts, for `uavnes inspect`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("uavnes::HostStats")]
+pub struct HostStats {
+    pub format_version: u32,
+    /// Valid entries of `hosts`.
+    pub n_hosts: u32,
+    pub time_ns: u64,
+    pub frames_dropped: u64,
+    pub gateways_refused: u64,
+    pub hosts: [HostRecord; MAX_HOSTS_SHOWN],
+}
+
+impl Default for HostStats {
+    fn default() -> HostStats {
+        HostStats {
+            format_version: FORMAT_VERSION,
+            n_hosts: 0,
+            time_ns: 0,
+            frames_dropped: 0,
+            gateways_refused: 0,
+            hosts: [HostRecord::default(); MAX_HOSTS_SHOWN],
+        }
+    }
+}
+
+impl HostStats {
+    /// The valid entries, after the format version and count are checked.
+    pub fn records(&self) -> Result<&[HostRecord], HeaderError> {
+        check_version(self.format_version)?;
+        Ok(&self.hosts[..(self.n_hosts as usize).min(MAX_HOSTS_SHOWN)])
     }
 }

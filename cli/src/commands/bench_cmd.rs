@@ -294,16 +294,21 @@ pub fn table(r: &BenchResult) -> String {
             "- {rows}-row batches: {g:.2} GB/s (median of all rounds)"
         );
     }
-    let lost: u64 = r
-        .throughput
-        .iter()
-        .filter(|t| t.transport == "iceoryx2")
-        .map(|t| t.lost)
-        .sum();
-    let _ = writeln!(
-        s,
-        "\niceoryx2 batches lost (sequence gaps) over all runs: {lost}"
-    );
+    for name in ["iceoryx2", "zenoh"] {
+        let runs: Vec<u64> = r
+            .throughput
+            .iter()
+            .filter(|t| t.transport == name)
+            .map(|t| t.lost)
+            .collect();
+        if !runs.is_empty() {
+            let lost: u64 = runs.iter().sum();
+            let _ = writeln!(
+                s,
+                "\n{name} batches lost (sequence gaps) over all runs: {lost}"
+            );
+        }
+    }
     let _ = writeln!(
         s,
         "\n| unloaded (1 batch / 2 ms) | batch rows | send → receive p50 / p99 µs | loan → copied p50 / p99 µs |"

@@ -24,9 +24,12 @@ pub struct GatewayArgs {
     /// The run key: a copy of the learner's RUN_DIR/net.key.
     #[arg(long, value_name = "FILE")]
     pub key_file: PathBuf,
-    /// Actor ids to start on this host, e.g. `1,2` (none: only actors started by hand).
+    /// Actor ids this host runs, e.g. `1,2` (none: only actors started by hand).
     #[arg(long, value_delimiter = ',', value_name = "IDS")]
     pub ids: Vec<u32>,
+    /// How many of the ids to start now (default: all); `uavnes scale --host` moves it.
+    #[arg(long, value_name = "N", requires = "ids")]
+    pub actors: Option<usize>,
     /// This host's name in the run (default: the machine's host name).
     #[arg(long)]
     pub host: Option<String>,
@@ -82,6 +85,13 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<()> {
     let host = args.host.clone().unwrap_or_else(machine_host_name);
     let env = (super::extensions().env)(&config);
     let (_, params, n_params) = uavnes_actor::process::wire_sizes(&config, &env);
+    if let Some(n) = args.actors {
+        anyhow::ensure!(
+            n <= args.ids.len(),
+            "--actors {n}: more than the {} id(s) of --ids",
+            args.ids.len()
+        );
+    }
     for &id in &args.ids {
         anyhow::ensure!(
             id < config.ipc.max_actors,
@@ -121,6 +131,7 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<()> {
                     log_dir: dir.clone(),
                 },
                 args.ids.clone(),
+                args.actors.unwrap_or(args.ids.len()),
             )
         }),
         params,

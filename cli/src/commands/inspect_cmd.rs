@@ -9,7 +9,10 @@ use iceoryx2::prelude::SignalHandlingMode;
 use std::time::{Duration, Instant};
 use uavnes_shared::Config;
 use uavnes_wire::signals;
-use uavnes_wire::{LearnerStats, MAX_ACTORS, NodeRole, Recv, RunId, StatsSubscriber, WireParams};
+use uavnes_wire::{
+    HostStats, HostsSubscriber, LearnerStats, MAX_ACTORS, NodeRole, Recv, RunId, StatsSubscriber,
+    WireParams,
+};
 
 #[derive(Debug, Args)]
 pub struct InspectArgs {
@@ -77,6 +80,42 @@ impl Rates {
     fn per_s(&self, a: u64, b: u64) -> f64 {
         b.saturating_sub(a) as f64 / self.dt
     }
+}
+
+/// The remote hosts of a learner with `--listen`, rates between two snapshots of the hub's.
+fn hosts_json(prev: Option<&HostStats>, cur: Option<&HostStats>) -> serde_json::Value {
+    let Some(records) = cur.and_then(|c| c.records().ok()) else {
+        return serde_json::Value::Array(Vec::new());
+    };
+    let cur = cur.expect("records came from it");
+    let dt = prev
+        .map(|p| cur.time_ns.saturating_sub(p.time_ns) as f64 / 1e9)
+        .filter(|&dt| dt > 0.0);
+    let before = |name: &str| {
+        prev.and_then(|p| p.records().ok())
+            .and_then(|r| r.iter().find(|h| h.host() == Some(name)).copied())
+    };
+    let rate = |a: u64, b: Option<u64>| match (dt, b) {
+        (Some(dt), Some(b)) => a.saturating_sub(b) as f64 / dt,
+        _ => 0.0,
+    };
+    let hosts = records.iter().map(|h| {
+        let name = h.host().unwrap_or("?");
+        let p = before(name);
+        let state = ["connected", "left", "lost"][(h.state as usize).min(2)];
+        serde_json::json!({
+            "host": name,
+            "gateway_pid": h.gateway_pid,
+            "state": state,
+            "actors": (0..64).filter(|i| h.actors & (1 << i) != 0).collect::<Vec<u32>>(),
+            "rows": h.rows,
+            "rows_per_s": rate(h.rows, p.map(|p| p.rows)),
+            "mb_in_per_s": rate(h.bytes_in, p.map(|p| p.bytes_in)) / 1e6,
+            "mb_out_per_s": rate(h.bytes_out, p.map(|p| p.bytes_out)) / 1e6,
+            "rtt_ms": (h.rtt_us != u64::MAX).then(|| h.rtt_us as f64 / 1e3),
+        })
+    });
+    serde_json::Value::Array(hosts.collect())
 }
 
 fn snapshot_json(prev: &LearnerStats, cur: &LearnerStats, run: &RunId) -> serde_json::Value {
@@ -248,6 +287,36 @@ fn render(v: &serde_json::Value) -> String {
             h("worst_batch_latency_ms")
         );
     }
+    let hosts = v["hosts"].as_array().cloned().unwrap_or_default();
+    if !hosts.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n{:<16} {:>8} {:>10} {:<12} {:>10} {:>8} {:>8} {:>8}",
+            "host", "gateway", "state", "actors", "rows/s", "MB/s in", "MB/s out", "rtt ms"
+        );
+        for h in &hosts {
+            let actors: Vec<String> = h["actors"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|a| a.to_string())
+                .collect();
+            let _ = writeln!(
+                s,
+                "{:<16} {:>8} {:>10} {:<12} {:>10.0} {:>8.2} {:>8.2} {:>8}",
+                h["host"].as_str().unwrap_or(""),
+                h["gateway_pid"].as_u64().unwrap_or(0),
+                h["state"].as_str().unwrap_or(""),
+                actors.join(","),
+                h["rows_per_s"].as_f64().unwrap_or(0.0),
+                h["mb_in_per_s"].as_f64().unwrap_or(0.0),
+                h["mb_out_per_s"].as_f64().unwrap_or(0.0),
+                h["rtt_ms"]
+                    .as_f64()
+                    .map_or("-".to_string(), |r| format!("{r:.2}"))
+            );
+        }
+    }
     let shm = &v["shm"];
     let segs = shm["segments"].as_array().cloned().unwrap_or_default();
     let _ = writeln!(
@@ -291,16 +360,26 @@ fn watch(run: &RunId, args: &InspectArgs) -> anyhow::Result<()> {
     let params = WireParams::from_config(&c, uavnes_shared::RowLayout::from_config(&c).len);
     let sub = StatsSubscriber::open(&node, run, &params, None)
         .with_context(|| format!("attaching to the stats of run {run}"))?;
+    let hosts_sub = HostsSubscriber::open(&node, run)
+        .with_context(|| format!("attaching to the hosts of run {run}"))?;
+    let mut hosts: (Option<HostStats>, Option<HostStats>) = (None, None);
+    let take_hosts =
+        |hosts: &mut (Option<HostStats>, Option<HostStats>)| -> anyhow::Result<serde_json::Value> {
+            if let Some(h) = hosts_sub.latest()? {
+                hosts.0 = hosts.1.take();
+                hosts.1 = Some(h);
+            }
+            Ok(hosts_json(hosts.0.as_ref(), hosts.1.as_ref()))
+        };
     let wait = Duration::from_secs(3);
     let mut prev = next_snapshot(&sub, 0, wait)?
         .with_context(|| format!("run {run} published no statistics within {wait:?}"))?;
     if args.json {
         let cur = next_snapshot(&sub, prev.time_ns, wait)?
             .with_context(|| format!("run {run} stopped publishing statistics"))?;
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&snapshot_json(&prev, &cur, run))?
-        );
+        let mut v = snapshot_json(&prev, &cur, run);
+        v["hosts"] = take_hosts(&mut hosts)?;
+        println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
     let period = Duration::from_secs_f64(args.interval);
@@ -325,7 +404,9 @@ fn watch(run: &RunId, args: &InspectArgs) -> anyhow::Result<()> {
             std::thread::sleep(Duration::from_millis(50));
             continue;
         }
-        print!("\x1b[2J\x1b[H{}", render(&snapshot_json(&prev, &cur, run)));
+        let mut v = snapshot_json(&prev, &cur, run);
+        v["hosts"] = take_hosts(&mut hosts)?;
+        print!("\x1b[2J\x1b[H{}", render(&v));
         use std::io::Write;
         let _ = std::io::stdout().flush();
         prev = cur;

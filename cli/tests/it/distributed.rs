@@ -161,8 +161,9 @@ fn remote_actors_train_the_all_local_run_bit_for_bit() {
     );
 }
 
-/// A SIGKILLed gateway is noticed within `ipc.peer_timeout_ms`, training goes on with the
-/// local actor, and a gateway started again under the same host name rejoins.
+/// `scale --host` starts one more actor on a host and `inspect` shows the host with its actors;
+/// a SIGKILLed gateway is noticed within `ipc.peer_timeout_ms`, training goes on with the local
+/// actor, and a gateway started again under the same host name rejoins.
 #[test]
 fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
     let run = Run::new("gwk");
@@ -172,22 +173,71 @@ fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
     let mut learner = listening(&run, 1, LONG, port, &extra);
     let joined_remote =
         |l: &str, n: usize| l.starts_with(&format!("actor {n} ")) && l.contains("joined");
-    let gw = gateway(&run, port, &key_of(&run), "h1", "1", &[]);
+    let gw = gateway(&run, port, &key_of(&run), "h1", "1,2", &["--actors", "1"]);
     learner
         .wait_line(Duration::from_secs(60), |l| joined_remote(l, 1))
         .unwrap_or_else(|| panic!("remote actor 1 did not join\n{}", learner.transcript()));
+    // `scale --host` starts the host's second actor, through the learner and its hub.
+    let mut scale = Proc::spawn(&["scale", "--run", &run.id, "--host", "h1", "--actors", "2"]);
+    assert!(
+        scale.wait_exit(Duration::from_secs(30)).unwrap().success(),
+        "{}",
+        scale.transcript()
+    );
+    assert!(
+        scale
+            .stdout()
+            .join("\n")
+            .contains("the gateway of host \"h1\""),
+        "{}",
+        scale.transcript()
+    );
+    learner
+        .wait_line(Duration::from_secs(60), |l| joined_remote(l, 2))
+        .unwrap_or_else(|| panic!("remote actor 2 did not join\n{}", learner.transcript()));
+    let mut scale = Proc::spawn(&[
+        "scale", "--run", &run.id, "--host", "nohost", "--actors", "2",
+    ]);
+    assert!(!scale.wait_exit(Duration::from_secs(30)).unwrap().success());
+    assert!(
+        scale
+            .stderr()
+            .join("\n")
+            .contains("no connected host \"nohost\""),
+        "{}",
+        scale.transcript()
+    );
+    // `inspect` shows the host with its actors.
+    let mut inspect = Proc::spawn(&["inspect", "--run", &run.id, "--json"]);
+    assert!(
+        inspect
+            .wait_exit(Duration::from_secs(30))
+            .unwrap()
+            .success(),
+        "{}",
+        inspect.transcript()
+    );
+    let v: serde_json::Value = serde_json::from_str(&inspect.stdout().join("\n")).unwrap();
+    let hosts = v["hosts"].as_array().unwrap();
+    assert_eq!(hosts.len(), 1, "{v}");
+    assert_eq!(hosts[0]["host"], "h1");
+    assert_eq!(hosts[0]["state"], "connected");
+    assert_eq!(hosts[0]["actors"], serde_json::json!([1, 2]));
+    assert!(hosts[0]["rtt_ms"].as_f64().is_some(), "{v}");
     gw.proc.signal(libc::SIGKILL);
     let lost = learner
         .wait_line(Duration::from_secs(10), |l| {
             l.contains("gateway \"h1\" lost")
         })
         .unwrap_or_else(|| panic!("the lost gateway was not noticed\n{}", learner.transcript()));
-    assert!(lost.contains("[1]"), "{lost}");
-    learner
-        .wait_line(Duration::from_secs(10), |l| {
-            l.starts_with("actor 1 ") && l.contains("is gone")
-        })
-        .unwrap_or_else(|| panic!("actor 1 not retired\n{}", learner.transcript()));
+    assert!(lost.contains("[1, 2]"), "{lost}");
+    for id in [1, 2] {
+        learner
+            .wait_line(Duration::from_secs(10), |l| {
+                l.starts_with(&format!("actor {id} ")) && l.contains("is gone")
+            })
+            .unwrap_or_else(|| panic!("actor {id} not retired\n{}", learner.transcript()));
+    }
     let mut again = gateway(&run, port, &key_of(&run), "h1", "1", &[]);
     learner
         .wait_lines(2, Duration::from_secs(60), |l| joined_remote(l, 1))
@@ -261,7 +311,9 @@ fn wrong_keys_other_configs_and_garbage_are_refused() {
     {
         use zenoh::Wait;
         let ep = uavnes_net::Endpoint::parse(&port.to_string()).unwrap();
-        let z = uavnes_net::link::connect(&ep, None, Duration::from_secs(5)).unwrap();
+        let z =
+            uavnes_net::link::connect(&ep, None, Duration::from_secs(5), Duration::from_secs(5))
+                .unwrap();
         let up = uavnes_net::link::up_key(&uavnes_wire::RunId::new(&run.id).unwrap());
         z.put(&up, vec![0x5Au8; 100]).wait().unwrap();
         let mut forged = Vec::new();

@@ -333,7 +333,17 @@ impl IpcTransport {
                     slot.batches_sent = batches_delivered;
                 }
             }
-            Control::Scale { target_actors, pid } => {
+            // A gateway's actors: the network hub, a control client, takes it from here, and
+            // its answer comes back up to be passed down to the requester.
+            Control::Scale { host, .. } if host != 0 => {
+                self.wire().control.send(msg)?;
+            }
+            Control::ScaleAnswer { .. } => {
+                self.wire().control.send(msg)?;
+            }
+            Control::Scale {
+                target_actors, pid, ..
+            } => {
                 // A repeated request (the CLI resends until answered) is a no-op: same target.
                 if !self.shutting_down {
                     let heading = self.scale_to(target_actors)?;
@@ -348,7 +358,6 @@ impl IpcTransport {
             Control::Shutdown
             | Control::Stop { .. }
             | Control::Accept { .. }
-            | Control::ScaleAnswer { .. }
             | Control::Refuse { .. } => {}
         }
         Ok(())
