@@ -995,6 +995,7 @@ mod tests {
         let m = ControlMsg::from(Control::Scale {
             target_actors: 17,
             pid: 1,
+            host: 0,
         });
         assert!(matches!(m.decode(), Err(HeaderError::TargetActors { .. })));
     }
