@@ -9,8 +9,8 @@
 //! | `uavnes/<run>/down/<host>` | the hub | one gateway (Welcome, Refused, Control, Credit, Pong) |
 //! | `uavnes/<run>/all` | the hub | every gateway, once per host (Weights, Ping, Control Shutdown) |
 //!
-//! Scouting is off: a session talks only to the endpoints it is given, never to peers it finds
-//! on the network by multicast.
+//! Multicast scouting is off: a session talks only to the endpoints it is given, never to
+//! peers it finds on the network.
 
 use std::path::Path;
 use std::time::Duration;
@@ -113,7 +113,6 @@ fn config(extra: Option<&Path>, lease: Duration) -> Result<zenoh::Config, LinkEr
         })
     };
     set(&mut cfg, "scouting/multicast/enabled", "false")?;
-    set(&mut cfg, "scouting/gossip/enabled", "false")?;
     let lease_ms = lease.as_millis().clamp(500, 600_000);
     set(&mut cfg, "transport/link/tx/lease", &lease_ms.to_string())?;
     Ok(cfg)
@@ -181,4 +180,48 @@ mod tests {
             assert!(Endpoint::parse(bad).is_err(), "{bad}");
         }
     }
+}
+
+/// Zenoh's own warnings and errors, and the handshakes it refuses (garbage on the port, a
+/// peer of another protocol version), one line each on stderr as `uavnes: network: ...`, at
+/// most `limit` of them (all are counted in [`zenoh_events`]). Zenoh logs through `tracing` and
+/// prints nothing without a subscriber; call once, early, in a process that opens a session.
+pub fn report_zenoh_events(limit: u64) {
+    const ACCEPT: &str = "zenoh_transport::unicast::establishment::accept";
+    zenoh_util::init_log_with_callback(
+        |m| {
+            let target = m.target();
+            (*m.level() <= tracing::Level::WARN && target.starts_with("zenoh"))
+                || (*m.level() <= tracing::Level::DEBUG && target == ACCEPT)
+        },
+        move |r| {
+            let text = r.message.unwrap_or_default();
+            let first = text.lines().next().unwrap_or("").trim();
+            // Zenoh's errors end with the source location they were made at.
+            let line = first
+                .split(" at /")
+                .next()
+                .unwrap_or(first)
+                .trim_end_matches('.');
+            // The accept module's one debug line that is not a refusal.
+            if r.target == ACCEPT && line.starts_with("New transport link accepted") {
+                return;
+            }
+            let n = EVENTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if n < limit {
+                if r.target == ACCEPT {
+                    eprintln!("uavnes: network: refused a connection: {line}");
+                } else {
+                    eprintln!("uavnes: network: {line}");
+                }
+            }
+        },
+    );
+}
+
+static EVENTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Zenoh warnings and errors seen since [`report_zenoh_events`].
+pub fn zenoh_events() -> u64 {
+    EVENTS.load(std::sync::atomic::Ordering::Relaxed)
 }

@@ -80,6 +80,7 @@ pub fn run(args: &GatewayArgs) -> anyhow::Result<()> {
     }
     let run = RunId::new(&args.run)?;
     let connect = Endpoint::parse(&args.connect)?;
+    uavnes_net::link::report_zenoh_events(20);
     let key = key::read(&args.key_file)?;
     let config = args.config.load()?;
     let host = args.host.clone().unwrap_or_else(machine_host_name);

@@ -87,6 +87,7 @@ fn start_hub(
         return Ok(None);
     };
     let listen = uavnes_net::Endpoint::parse(addr)?;
+    uavnes_net::link::report_zenoh_events(20);
     let (key, key_path) = match &args.key_file {
         Some(p) => (uavnes_net::key::read(p)?, p.clone()),
         None => {

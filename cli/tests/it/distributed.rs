@@ -264,11 +264,22 @@ fn wrong_keys_other_configs_and_garbage_are_refused() {
     let mut extra = vec!["--set", "train.lockstep=false"];
     extra.extend_from_slice(FAST_PEERS);
     let mut learner = listening(&run, 1, LONG, port, &extra);
-    // Garbage straight onto the TCP port: Zenoh's handshake refuses it.
+    // Garbage straight onto the TCP port: Zenoh's handshake refuses it, one line.
     {
         let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
         let _ = s.write_all(&[0xA5; 4096]);
     }
+    let refused = |p: &Proc| {
+        p.stderr()
+            .iter()
+            .filter(|l| l.starts_with("uavnes: network: refused a connection"))
+            .count()
+    };
+    let start = std::time::Instant::now();
+    while refused(&learner) == 0 && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(refused(&learner), 1, "{}", learner.transcript());
     let bad_key = run.dir.join("other.key");
     std::fs::write(&bad_key, format!("{}\n", "ab".repeat(32))).unwrap();
     let mut g = gateway(&run, port, &bad_key.display().to_string(), "h1", "", &[]);
