@@ -158,30 +158,6 @@ pub fn connect(
     zenoh::open(cfg).wait().map_err(|e| open(e.to_string()))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn endpoints_parse_or_say_why() {
-        assert_eq!(
-            Endpoint::parse("7447").unwrap().as_str(),
-            "tcp/127.0.0.1:7447"
-        );
-        assert_eq!(
-            Endpoint::parse("10.0.0.2:7447").unwrap().as_str(),
-            "tcp/10.0.0.2:7447"
-        );
-        let e = Endpoint::parse("tcp/[::1]:9").unwrap();
-        assert!(e.is_loopback());
-        assert!(Endpoint::parse("localhost:1").unwrap().is_loopback());
-        assert!(!Endpoint::parse("0.0.0.0:1").unwrap().is_loopback());
-        for bad in ["", "udp/1.2.3.4:5", "host", "host:99999", ":80", "tcp/x"] {
-            assert!(Endpoint::parse(bad).is_err(), "{bad}");
-        }
-    }
-}
-
 /// Zenoh's own warnings and errors, and the handshakes it refuses (garbage on the port, a
 /// peer of another protocol version), one line each on stderr as `uavnes: network: ...`, at
 /// most `limit` of them (all are counted in [`zenoh_events`]). Zenoh logs through `tracing` and
@@ -224,4 +200,28 @@ static EVENTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(
 /// Zenoh warnings and errors seen since [`report_zenoh_events`].
 pub fn zenoh_events() -> u64 {
     EVENTS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_parse_or_say_why() {
+        assert_eq!(
+            Endpoint::parse("7447").unwrap().as_str(),
+            "tcp/127.0.0.1:7447"
+        );
+        assert_eq!(
+            Endpoint::parse("10.0.0.2:7447").unwrap().as_str(),
+            "tcp/10.0.0.2:7447"
+        );
+        let e = Endpoint::parse("tcp/[::1]:9").unwrap();
+        assert!(e.is_loopback());
+        assert!(Endpoint::parse("localhost:1").unwrap().is_loopback());
+        assert!(!Endpoint::parse("0.0.0.0:1").unwrap().is_loopback());
+        for bad in ["", "udp/1.2.3.4:5", "host", "host:99999", ":80", "tcp/x"] {
+            assert!(Endpoint::parse(bad).is_err(), "{bad}");
+        }
+    }
 }
