@@ -78,6 +78,8 @@ pub struct ActorReport {
     pub env_steps: u64,
     pub episodes: u64,
     pub weights_version: u64,
+    /// Sends that found the learner's buffer full and waited (`on_full = "block"` at work).
+    pub sends_waited: u64,
 }
 
 fn map_refusal(run: &RunId, ours: u64, e: WireError) -> ActorError {
@@ -355,6 +357,7 @@ pub fn run_actor(opts: &ActorOptions) -> Result<ActorReport, ActorError> {
         env_steps: progress.env_steps,
         episodes: progress.episodes,
         weights_version: nets.version(),
+        sends_waited: c.space_waits.max(c.blocked_sends),
     };
     drop((weights, tx, ctl, node));
     // Without a learner, the last actor out removes the run's files.

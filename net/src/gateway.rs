@@ -515,7 +515,19 @@ impl Gateway {
                     accepted,
                 });
             }
-            Control::Refuse { .. } | Control::Stop { .. } => {
+            Control::Refuse {
+                actor_id,
+                pid,
+                reason,
+                ..
+            } => {
+                eprintln!(
+                    "uavnes: gateway {}: the learner refused actor {actor_id} (pid {pid}): {reason}",
+                    self.opts.host
+                );
+                self.control.send(c)?;
+            }
+            Control::Stop { .. } => {
                 self.control.send(c)?;
             }
             _ => {}

@@ -659,6 +659,10 @@ impl State {
     }
 
     fn refuse_remote(&mut self, i: usize, actor_id: u32, pid: u32, reason: RefuseReason) {
+        self.say(format!(
+            "refused actor {actor_id} (pid {pid}) of gateway {:?}: {reason}",
+            self.hosts[i].name
+        ));
         let msg = ControlMsg::from(Control::Refuse {
             actor_id,
             pid,
@@ -749,6 +753,10 @@ impl State {
                     let Some((i, remote)) = self.remote_of(pid) else {
                         continue;
                     };
+                    self.say(format!(
+                        "refused actor {actor_id} (pid {remote}) of gateway {:?}: {reason}",
+                        self.hosts[i].name
+                    ));
                     self.hosts[i].asking.retain(|&p| p != remote);
                     if self.hosts[i]
                         .actors

@@ -69,6 +69,11 @@
 //! the 16-byte `*.global_mgmt` segment (a node-id counter); [`remove_run_files`] removes that too,
 //! and after a crash it also removes the dead nodes' resources.
 //!
+//! A process with [`IPC_DOMAIN_VAR`] set lives in a domain of its own: its prefix is
+//! `iox2_uavnes-<domain>.<run>.` and its root path iceoryx2's with `-<domain>` appended, so it
+//! shares no file with the same run outside the domain ([`ipc_domain`]; how a network gateway
+//! and its actors stand for another host on one machine).
+//!
 //! The root path stays iceoryx2's (shared by all runs): a per-run root directory would put the
 //! run id twice into the path of each `*.event` unix socket (`<root><prefix><id>.event`), and
 //! `sun_path` holds 108 bytes; with the shared root a 32-character run id fits (104 bytes).

@@ -42,14 +42,15 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
         ActorExit::Interrupted(sig) => format!("interrupted by {}", signals::name(sig)),
     };
     println!(
-        "actor {} of run {run} stopped ({why}): {} batches / {} rows delivered, {} rows undelivered, {} env steps, {} episodes, weights v{}",
+        "actor {} of run {run} stopped ({why}): {} batches / {} rows delivered, {} rows undelivered, {} env steps, {} episodes, weights v{}, {} sends waited for the learner",
         r.id,
         r.batches_delivered,
         r.rows_delivered,
         r.rows_undelivered,
         r.env_steps,
         r.episodes,
-        r.weights_version
+        r.weights_version,
+        r.sends_waited
     );
     Ok(())
 }

@@ -367,6 +367,83 @@ fn wrong_keys_other_configs_and_garbage_are_refused() {
     );
 }
 
+/// Free-running with a small buffer and `on_full = "block"`: the learner takes rows slower than
+/// the actors make them, so the credits between hub and gateway are what hold the remote actor
+/// back; every row is still accounted for and none dropped. An actor id a local actor holds is
+/// refused to the gateway's actor, with one line on each side.
+#[test]
+fn backpressure_crosses_the_network_and_taken_ids_are_refused() {
+    let run = Run::new("bp");
+    let port = free_port();
+    // 2 rows per update (batch 128, 64 samples per insert): the actors are far faster.
+    let extra = [
+        "--set",
+        "train.lockstep=false",
+        "--set",
+        "ipc.subscriber_buffer=2",
+        "--set",
+        "ipc.batch_rows=16",
+        "--set",
+        "rate_limiter.on_full=\"block\"",
+        "--set",
+        "rate_limiter.samples_per_insert=64",
+        "--set",
+        "maddpg.batch_size=128",
+    ];
+    let mut learner = listening(&run, 1, LONG, port, &extra);
+    let mut gw = gateway(&run, port, &key_of(&run), "h1", "0,1", &[]);
+    learner
+        .wait_line(Duration::from_secs(60), |l| {
+            l.starts_with("actor 1 ") && l.contains("joined")
+        })
+        .unwrap_or_else(|| panic!("remote actor 1 did not join\n{}", learner.transcript()));
+    std::thread::sleep(Duration::from_secs(2));
+    learner.signal(libc::SIGINT);
+    let status = learner
+        .wait_exit(Duration::from_secs(240))
+        .expect("learner ends");
+    assert!(status.success(), "{}", learner.transcript());
+    assert!(
+        gw.proc
+            .wait_exit(Duration::from_secs(30))
+            .unwrap()
+            .success(),
+        "{}",
+        gw.proc.transcript()
+    );
+    let out = learner.stdout().join("\n");
+    assert!(out.contains("every row accounted for"), "{out}");
+    assert!(
+        out.contains("refused actor 0 (pid ")
+            && out.contains("of gateway \"h1\": actor id already taken"),
+        "{out}"
+    );
+    let err = gw.proc.stderr().join("\n");
+    assert!(err.contains("the learner refused actor 0"), "{err}");
+    // The remote actor met the learner's pace: its sends waited (its own count, in its log).
+    let log = std::fs::read_to_string(run.dir.join("gateway-h1/actor-1.log")).unwrap();
+    let waited: u64 = log
+        .lines()
+        .find_map(|l| {
+            l.split(", ")
+                .find_map(|p| p.strip_suffix(" sends waited for the learner"))
+        })
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{log}"));
+    assert!(waited > 0, "{log}");
+    let s = run.summary();
+    assert_eq!(s["learner"]["rows_dropped"], 0, "{s}");
+    let remote = s["ipc"]["actors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["id"] == 1)
+        .cloned()
+        .unwrap_or_else(|| panic!("no session of actor 1: {s}"));
+    assert_eq!(remote["rows_accounted"], true, "{remote}");
+    assert!(remote["rows_received"].as_u64().unwrap() > 0, "{remote}");
+}
+
 /// A SIGKILLed learner: the gateway notices, stops its actors and exits, and its host's files
 /// are gone.
 #[test]
