@@ -162,8 +162,9 @@ fn remote_actors_train_the_all_local_run_bit_for_bit() {
 }
 
 /// `scale --host` starts one more actor on a host and `inspect` shows the host with its actors;
-/// a SIGKILLed gateway is noticed within `ipc.peer_timeout_ms`, training goes on with the local
-/// actor, and a gateway started again under the same host name rejoins.
+/// a SIGKILLed remote actor is reported by its gateway; a SIGKILLed gateway is noticed within
+/// `ipc.peer_timeout_ms`, training goes on with the local actor, and a gateway started again
+/// under the same host name rejoins, its actor with the id's next generation.
 #[test]
 fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
     let run = Run::new("gwk");
@@ -224,20 +225,39 @@ fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
     assert_eq!(hosts[0]["state"], "connected");
     assert_eq!(hosts[0]["actors"], serde_json::json!([1, 2]));
     assert!(hosts[0]["rtt_ms"].as_f64().is_some(), "{v}");
+    // A remote actor that dies is the gateway's to notice and report: SIGKILL actor 2 (its own
+    // pid is the low 22 bits of the one the learner knows it by).
+    let line = learner
+        .wait_line(Duration::ZERO, |l| joined_remote(l, 2))
+        .unwrap();
+    let (_, relayed) = actor_of(&line).unwrap();
+    assert_ne!(relayed & 0x8000_0000, 0, "{line}");
+    signal(relayed & 0x3f_ffff, libc::SIGKILL);
+    learner
+        .wait_line(Duration::from_secs(10), |l| {
+            l.starts_with("actor 2 ") && l.contains("is gone")
+        })
+        .unwrap_or_else(|| panic!("actor 2 not retired\n{}", learner.transcript()));
+    assert!(
+        gw.proc
+            .stderr()
+            .iter()
+            .any(|l| l.contains("actor 2 (pid") && l.contains("died")),
+        "{}",
+        gw.proc.transcript()
+    );
     gw.proc.signal(libc::SIGKILL);
     let lost = learner
         .wait_line(Duration::from_secs(10), |l| {
             l.contains("gateway \"h1\" lost")
         })
         .unwrap_or_else(|| panic!("the lost gateway was not noticed\n{}", learner.transcript()));
-    assert!(lost.contains("[1, 2]"), "{lost}");
-    for id in [1, 2] {
-        learner
-            .wait_line(Duration::from_secs(10), |l| {
-                l.starts_with(&format!("actor {id} ")) && l.contains("is gone")
-            })
-            .unwrap_or_else(|| panic!("actor {id} not retired\n{}", learner.transcript()));
-    }
+    assert!(lost.contains("[1]"), "{lost}");
+    learner
+        .wait_lines(1, Duration::from_secs(10), |l| {
+            l.starts_with("actor 1 ") && l.contains("is gone")
+        })
+        .unwrap_or_else(|| panic!("actor 1 not retired\n{}", learner.transcript()));
     let mut again = gateway(&run, port, &key_of(&run), "h1", "1", &[]);
     learner
         .wait_lines(2, Duration::from_secs(60), |l| joined_remote(l, 1))
@@ -253,6 +273,17 @@ fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
         .expect("learner ends");
     assert!(status.success(), "{}", learner.transcript());
     assert!(again.proc.wait_exit(Duration::from_secs(30)).is_some());
+    // The rejoined actor took its id's next generation, as a hand-started actor does.
+    let s = run.summary();
+    let mut generations: Vec<u64> = s["ipc"]["actors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["id"] == 1)
+        .map(|a| a["generation"].as_u64().unwrap())
+        .collect();
+    generations.sort_unstable();
+    assert_eq!(generations, [0, 1], "{s}");
 }
 
 /// A wrong key, another config and garbage on the port are each refused with one line, and
