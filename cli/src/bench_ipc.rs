@@ -474,6 +474,94 @@ fn loan_time_le(body: &[u8]) -> u64 {
         | (u64::from(u32::from_le_bytes(body[4..8].try_into().expect("4"))) << 32)
 }
 
+/// The consumer's side of a serialising transport (socket, Zenoh): the warm-up, the measured
+/// window, sequence checks and the copy into the ring.
+struct Deserialiser {
+    tally: Tally,
+    send_lat: Vec<f64>,
+    next_seq: Vec<u64>,
+    lost: u64,
+    warm: Instant,
+    end_at: Instant,
+    warming: bool,
+    unloaded: bool,
+    row_len: usize,
+    cpu: fn() -> u64,
+    cpu0: u64,
+}
+
+/// Where the measurement stands.
+#[derive(PartialEq)]
+enum Phase {
+    /// The window just opened (producers start counting their CPU).
+    Opened,
+    Running,
+    Done,
+}
+
+impl Deserialiser {
+    fn new(
+        actors: usize,
+        row_len: usize,
+        warmup: Duration,
+        duration: Duration,
+        unloaded: bool,
+        cpu: fn() -> u64,
+    ) -> Deserialiser {
+        let warm = Instant::now() + warmup;
+        Deserialiser {
+            tally: Tally::new(actors),
+            send_lat: Vec::new(),
+            next_seq: vec![0; actors],
+            lost: 0,
+            warm,
+            end_at: warm + duration,
+            warming: true,
+            unloaded,
+            row_len,
+            cpu,
+            cpu0: 0,
+        }
+    }
+
+    fn phase(&mut self) -> Phase {
+        let now = Instant::now();
+        if self.warming && now >= self.warm {
+            self.warming = false;
+            self.tally = Tally::new(self.next_seq.len());
+            self.send_lat.clear();
+            self.cpu0 = (self.cpu)();
+            return Phase::Opened;
+        }
+        if now >= self.end_at {
+            Phase::Done
+        } else {
+            Phase::Running
+        }
+    }
+
+    /// One serialised batch of actor `i`, received at `recv` (ns).
+    fn take(&mut self, i: usize, msg: &[u8], recv: u64, ring: &mut Ring) {
+        let (_, seq, sent, body) = deserialise_header(msg);
+        if seq != self.next_seq[i] {
+            self.lost += 1;
+        }
+        self.next_seq[i] = seq + 1;
+        ring.push_le(body);
+        self.tally
+            .add(i, body.len() / 4 / self.row_len, loan_time_le(body));
+        if self.unloaded {
+            self.send_lat.push(recv.saturating_sub(sent) as f64 / 1e3);
+        }
+    }
+
+    /// The tally, with the consumer's CPU over the window.
+    fn finish(mut self) -> (Tally, u64, Vec<f64>) {
+        self.tally.cpu_ns = (self.cpu)().saturating_sub(self.cpu0);
+        (self.tally, self.lost, self.send_lat)
+    }
+}
+
 /// CPU time of the whole process, ns (Zenoh moves data on its own runtime's threads).
 fn process_cpu_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -544,25 +632,15 @@ fn zenoh_tcp(
             let _ = session.close().wait();
         }));
     }
-    let mut tally = Tally::new(actors);
-    let mut send_lat = Vec::new();
-    let mut next_seq = vec![0u64; actors];
-    let mut lost = 0;
-    let warm = Instant::now() + Duration::from_millis(300);
-    let mut warming = true;
-    let end_at = warm + duration;
-    let mut cpu0 = 0;
-    loop {
-        let now = Instant::now();
-        if warming && now >= warm {
-            warming = false;
-            tally = Tally::new(actors);
-            send_lat.clear();
-            cpu0 = process_cpu_ns();
-        }
-        if now >= end_at {
-            break;
-        }
+    let mut d = Deserialiser::new(
+        actors,
+        row_len,
+        Duration::from_millis(300),
+        duration,
+        period.is_some(),
+        process_cpu_ns,
+    );
+    while d.phase() != Phase::Done {
         let Some(sample) = sub
             .recv_timeout(Duration::from_millis(10))
             .map_err(|e| anyhow::anyhow!("zenoh receive: {e}"))?
@@ -571,21 +649,10 @@ fn zenoh_tcp(
         };
         let recv = monotonic_ns();
         let bytes = sample.payload().to_bytes();
-        let (id, seq, sent, body) = deserialise_header(&bytes);
-        let i = id as usize;
-        if seq != next_seq[i] {
-            lost += 1;
-        }
-        next_seq[i] = seq + 1;
-        ring.push_le(body);
-        if !warming {
-            tally.add(i, body.len() / 4 / row_len, loan_time_le(body));
-            if period.is_some() {
-                send_lat.push(recv.saturating_sub(sent) as f64 / 1e3);
-            }
-        }
+        let id = u32::from_le_bytes(bytes[0..4].try_into().expect("4 bytes")) as usize;
+        d.take(id, &bytes, recv, ring);
     }
-    tally.cpu_ns = process_cpu_ns().saturating_sub(cpu0);
+    let (tally, lost, send_lat) = d.finish();
     stop.store(true, Ordering::SeqCst);
     // Producers blocked in a put are freed by the subscriber going away.
     drop(sub);
@@ -651,26 +718,20 @@ fn uds(
         })
         .collect();
     let mut msg: Vec<u8> = Vec::new();
-    let mut tally = Tally::new(actors);
-    let mut send_lat = Vec::new();
-    let mut next_seq = vec![0u64; actors];
-    let mut lost = 0;
-    let warm = Instant::now() + Duration::from_millis(200);
-    let mut warming = true;
-    let end_at = warm + duration;
+    let mut d = Deserialiser::new(
+        actors,
+        row_len,
+        Duration::from_millis(200),
+        duration,
+        period.is_some(),
+        thread_cpu_ns,
+    );
     let mut rr = 0;
-    let mut cpu0 = 0;
     loop {
-        let now = Instant::now();
-        if warming && now >= warm {
-            warming = false;
-            tally = Tally::new(actors);
-            send_lat.clear();
-            window.open.store(true, Ordering::Relaxed);
-            cpu0 = thread_cpu_ns();
-        }
-        if now >= end_at {
-            break;
+        match d.phase() {
+            Phase::Done => break,
+            Phase::Opened => window.open.store(true, Ordering::Relaxed),
+            Phase::Running => {}
         }
         // SAFETY: `fds` is a valid array of pollfd for the sockets we own.
         let n = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 10) };
@@ -686,23 +747,12 @@ fn uds(
             readers[i].read_exact(&mut len)?;
             msg.resize(u32::from_le_bytes(len) as usize, 0);
             readers[i].read_exact(&mut msg)?;
-            let recv = monotonic_ns();
-            let (_, seq, sent, body) = deserialise_header(&msg);
-            if seq != next_seq[i] {
-                lost += 1;
-            }
-            next_seq[i] = seq + 1;
-            let loan = loan_time_le(body);
-            ring.push_le(body);
-            tally.add(i, body.len() / 4 / row_len, loan);
-            if period.is_some() {
-                send_lat.push(recv.saturating_sub(sent) as f64 / 1e3);
-            }
+            d.take(i, &msg, monotonic_ns(), ring);
         }
         rr = (rr + 1) % actors;
     }
     window.closed.store(true, Ordering::Relaxed);
-    tally.cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
+    let (mut tally, lost, send_lat) = d.finish();
     stop.store(true, Ordering::SeqCst);
     drop(readers); // producers' writes fail: they exit
     for h in producers {

@@ -27,7 +27,7 @@ use zenoh::{Session, Wait};
 
 use crate::frame::{Frame, Limits, f32_at, format_version};
 use crate::key::{self, Key};
-use crate::link::{self, Endpoint};
+use crate::link::{self, Endpoint, put_frame};
 
 pub const TICK: Duration = Duration::from_millis(1);
 /// How often an unanswered Hello is sent again.
@@ -335,15 +335,7 @@ fn publish_weights(
 
 impl Gateway {
     fn up(&mut self, f: &Frame<'_>) {
-        let mut buf = std::mem::take(&mut self.buf);
-        f.encode(&mut buf);
-        self.report.bytes_up += buf.len() as u64;
-        let _ = self
-            .session
-            .put(&self.up_key, buf.clone())
-            .congestion_control(CongestionControl::Block)
-            .wait();
-        self.buf = buf;
+        self.report.bytes_up += put_frame(&self.session, &self.up_key, &mut self.buf, f);
     }
 
     fn control_up(&mut self, c: Control) {
@@ -638,22 +630,13 @@ impl Gateway {
                         s.credits -= 1;
                         self.report.batches += 1;
                         self.report.rows += u64::from(h.rows);
-                        let rows = std::mem::take(&mut self.rows_buf);
-                        let mut buf = std::mem::take(&mut self.buf);
-                        Frame::Batch {
+                        let f = Frame::Batch {
                             token,
                             header: h,
-                            rows: &rows,
-                        }
-                        .encode(&mut buf);
-                        self.report.bytes_up += buf.len() as u64;
-                        let _ = self
-                            .session
-                            .put(&self.up_key, buf.clone())
-                            .congestion_control(CongestionControl::Block)
-                            .wait();
-                        self.buf = buf;
-                        self.rows_buf = rows;
+                            rows: &self.rows_buf,
+                        };
+                        self.report.bytes_up +=
+                            put_frame(&self.session, &self.up_key, &mut self.buf, &f);
                     }
                     Recv::Rejected(_) => {}
                     Recv::Empty => break,

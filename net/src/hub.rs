@@ -41,7 +41,7 @@ use zenoh::{Session, Wait};
 
 use crate::frame::{Frame, Limits, f32_at, format_version};
 use crate::key::{self, Key};
-use crate::link::{self, Endpoint};
+use crate::link::{self, Endpoint, put_frame};
 
 /// Longest sleep between two looks at the iceoryx2 side.
 pub const TICK: Duration = Duration::from_millis(1);
@@ -363,12 +363,8 @@ impl State {
     }
 
     fn send_host(&mut self, i: usize, f: &Frame<'_>) {
-        let mut buf = std::mem::take(&mut self.buf);
-        f.encode(&mut buf);
         let key = link::down_key(&self.opts.run, &self.hosts[i].name);
-        self.put(&key, &buf);
-        self.hosts[i].view.bytes_out += buf.len() as u64;
-        self.buf = buf;
+        self.hosts[i].view.bytes_out += put_frame(&self.session, &key, &mut self.buf, f);
     }
 
     fn host_by_token(&self, token: u64) -> Option<usize> {
@@ -566,11 +562,7 @@ impl State {
         };
         let index = self.hosts[i].index;
         match c {
-            Control::Join {
-                actor_id,
-                fingerprint,
-                pid,
-            } => {
+            Control::Join { actor_id, pid, .. } => {
                 let local = relay_pid(index, pid);
                 if actor_id == ANY_ACTOR {
                     if !self.hosts[i].asking.contains(&pid) {
@@ -607,39 +599,11 @@ impl State {
                         );
                     }
                 }
-                self.tell_learner(Control::Join {
-                    actor_id,
-                    fingerprint,
-                    pid: local,
-                });
+                self.tell_learner(c.with_pid(local));
             }
-            Control::Heartbeat {
-                actor_id,
-                pid,
-                policy_version,
-                env_steps,
-                batches_delivered,
-            } => self.tell_learner(Control::Heartbeat {
-                actor_id,
-                pid: relay_pid(index, pid),
-                policy_version,
-                env_steps,
-                batches_delivered,
-            }),
-            Control::Leave {
-                actor_id,
-                pid,
-                batches_delivered,
-                rows_delivered,
-                rows_undelivered,
-            } => {
-                let leave = ControlMsg::from(Control::Leave {
-                    actor_id,
-                    pid: relay_pid(index, pid),
-                    batches_delivered,
-                    rows_delivered,
-                    rows_undelivered,
-                });
+            Control::Heartbeat { pid, .. } => self.tell_learner(c.with_pid(relay_pid(index, pid))),
+            Control::Leave { actor_id, pid, .. } => {
+                let leave = ControlMsg::from(c.with_pid(relay_pid(index, pid)));
                 match self.hosts[i].actors.get_mut(&actor_id) {
                     // After the batches before it.
                     Some(a) => a.pending.push_back(Pending::Leave(leave)),
@@ -722,22 +686,12 @@ impl State {
                 Recv::Msg(c) => c,
             };
             match c {
-                Control::Accept {
-                    actor_id,
-                    pid,
-                    run_seed,
-                    generation,
-                } => {
+                Control::Accept { actor_id, pid, .. } => {
                     let Some((i, remote)) = self.remote_of(pid) else {
                         continue;
                     };
                     self.hosts[i].asking.retain(|&p| p != remote);
-                    let msg = ControlMsg::from(Control::Accept {
-                        actor_id,
-                        pid: remote,
-                        run_seed,
-                        generation,
-                    });
+                    let msg = ControlMsg::from(c.with_pid(remote));
                     if let Some(a) = self.hosts[i].actors.get_mut(&actor_id) {
                         a.credits_due = 0;
                     }
@@ -748,7 +702,7 @@ impl State {
                     actor_id,
                     pid,
                     reason,
-                    learner_fingerprint,
+                    ..
                 } => {
                     let Some((i, remote)) = self.remote_of(pid) else {
                         continue;
@@ -765,12 +719,7 @@ impl State {
                     {
                         self.hosts[i].actors.remove(&actor_id);
                     }
-                    let msg = ControlMsg::from(Control::Refuse {
-                        actor_id,
-                        pid: remote,
-                        reason,
-                        learner_fingerprint,
-                    });
+                    let msg = ControlMsg::from(c.with_pid(remote));
                     let token = self.hosts[i].token;
                     self.send_host(i, &Frame::Control { token, msg });
                 }

@@ -16,6 +16,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use uavnes_wire::RunId;
+use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 /// A TCP endpoint as Zenoh writes it: `tcp/HOST:PORT`.
@@ -156,6 +157,22 @@ pub fn connect(
     cfg.insert_json5("connect/timeout_ms", &timeout.as_millis().to_string())
         .map_err(|e| open(e.to_string()))?;
     zenoh::open(cfg).wait().map_err(|e| open(e.to_string()))
+}
+
+/// Encodes `f` into `buf` and puts it on `key`, reliably, waiting while the link is full (a
+/// failed put means the session is closing; liveness handles that). Returns the bytes sent.
+pub fn put_frame(
+    session: &Session,
+    key: &str,
+    buf: &mut Vec<u8>,
+    f: &crate::frame::Frame<'_>,
+) -> u64 {
+    f.encode(buf);
+    let _ = session
+        .put(key, buf.clone())
+        .congestion_control(CongestionControl::Block)
+        .wait();
+    buf.len() as u64
 }
 
 /// Zenoh's own warnings and errors, and the handshakes it refuses (garbage on the port, a

@@ -567,6 +567,25 @@ pub enum Control {
     },
 }
 
+impl Control {
+    /// The message with its process id replaced (messages without one are returned as they
+    /// are): how the network hub gives a remote actor's messages the pid the learner knows it
+    /// by, and its answers back the actor's own.
+    pub fn with_pid(mut self, new: u32) -> Control {
+        match &mut self {
+            Control::Join { pid, .. }
+            | Control::Leave { pid, .. }
+            | Control::Heartbeat { pid, .. }
+            | Control::Scale { pid, .. }
+            | Control::ScaleAnswer { pid, .. }
+            | Control::Accept { pid, .. }
+            | Control::Refuse { pid, .. } => *pid = new,
+            Control::Shutdown | Control::Stop { .. } => {}
+        }
+        self
+    }
+}
+
 impl From<Control> for ControlMsg {
     fn from(c: Control) -> ControlMsg {
         let mut m = ControlMsg {
