@@ -325,13 +325,7 @@ fn iox(
             let mut seq = 0u64;
             let mut next = Instant::now();
             while !stop.load(Ordering::Relaxed) {
-                if let Some(d) = period {
-                    let now = Instant::now();
-                    if now < next {
-                        thread::sleep(next - now);
-                    }
-                    next += d;
-                }
+                pace(period, &mut next);
                 let s = stamp(monotonic_ns());
                 let mut loan = tx.loan(batch_rows)?;
                 let p = loan.payload_mut();
@@ -439,6 +433,18 @@ fn iox(
 }
 
 const UDS_HEADER: usize = 4 + 8 + 4 + 8 + 8;
+
+/// Unloaded runs: sleeps until `next`, then moves it on by one period (`None`: as fast as
+/// possible).
+fn pace(period: Option<Duration>, next: &mut Instant) {
+    if let Some(d) = period {
+        let now = Instant::now();
+        if now < *next {
+            thread::sleep(*next - now);
+        }
+        *next += d;
+    }
+}
 
 /// Fills `rows` as a rollout would (the loan time stamped into the first two values) and
 /// appends the batch to `buf` the way a serialising transport must: header (actor, sequence
@@ -614,13 +620,7 @@ fn zenoh_tcp(
             let mut seq = 0u64;
             let mut next = Instant::now();
             while !stop.load(Ordering::Relaxed) {
-                if let Some(d) = period {
-                    let now = Instant::now();
-                    if now < next {
-                        thread::sleep(next - now);
-                    }
-                    next += d;
-                }
+                pace(period, &mut next);
                 buf.clear();
                 serialise_batch(&mut buf, &mut rows, id, seq, batch_rows);
                 if publisher.put(buf.clone()).wait().is_err() {
@@ -689,13 +689,7 @@ fn uds(
             let mut seq = 0u64;
             let mut next = Instant::now();
             while !stop.load(Ordering::Relaxed) {
-                if let Some(d) = period {
-                    let now = Instant::now();
-                    if now < next {
-                        thread::sleep(next - now);
-                    }
-                    next += d;
-                }
+                pace(period, &mut next);
                 // Length, then the serialised batch.
                 buf.clear();
                 buf.extend_from_slice(&((UDS_HEADER + 4 * n) as u32).to_le_bytes());
