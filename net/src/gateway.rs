@@ -11,7 +11,8 @@
 //!   remaining batches, then `Gone`.
 //! - The learner unheard for `ipc.peer_timeout_ms`: the gateway stops its actors and exits.
 //!
-//! One thread; it sleeps on the network channel (at most [`TICK`]) between rounds of work.
+//! One thread; it sleeps on the network channel between rounds of work: at most [`TICK`] while
+//! actors are connected, [`IDLE_TICK`] while none is.
 
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -29,7 +30,10 @@ use crate::frame::{Frame, Limits, f32_at, format_version};
 use crate::key::{self, Key};
 use crate::link::{self, Endpoint, put_frame};
 
+/// Longest sleep between two looks at the local iceoryx2 side while actors are connected.
 pub const TICK: Duration = Duration::from_millis(1);
+/// The same with none: only joins to wait for (and the learner's messages, which wake it).
+pub const IDLE_TICK: Duration = Duration::from_millis(20);
 /// How often an unanswered Hello is sent again.
 const HELLO_EVERY: Duration = Duration::from_millis(500);
 /// How long the actors get to leave at the end before they are stopped.
@@ -359,7 +363,8 @@ impl Gateway {
                 self.begin_shutdown();
                 self.report.exit = GatewayExit::Interrupted(sig);
             }
-            match self.rx.recv_timeout(TICK) {
+            let idle = self.slots.iter().all(Option::is_none);
+            match self.rx.recv_timeout(if idle { IDLE_TICK } else { TICK }) {
                 Ok(bytes) => {
                     self.on_frame(&bytes)?;
                     while let Ok(bytes) = self.rx.try_recv() {

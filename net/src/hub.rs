@@ -17,8 +17,9 @@
 //! A gateway unheard for `ipc.peer_timeout_ms` is lost: the hub drops its actors' publishers,
 //! the learner finds them gone at its next housekeeping and goes on with the rest.
 //!
-//! The thread sleeps in Zenoh's receive (at most [`TICK`]) between rounds of work; the
-//! iceoryx2 side (the learner's replies, new weights, buffer space) is looked at on every wake.
+//! The thread sleeps in Zenoh's receive between rounds of work (at most [`TICK`] with gateways
+//! connected, [`IDLE_TICK`] without); the iceoryx2 side (the learner's replies, new weights,
+//! buffer space) is looked at on every wake.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -43,8 +44,10 @@ use crate::frame::{Frame, Limits, f32_at, format_version};
 use crate::key::{self, Key};
 use crate::link::{self, Endpoint, put_frame};
 
-/// Longest sleep between two looks at the iceoryx2 side.
+/// Longest sleep between two looks at the iceoryx2 side while gateways are connected.
 pub const TICK: Duration = Duration::from_millis(1);
+/// The same with no gateway: nothing to relay, only a Hello to wait for (it wakes the hub).
+pub const IDLE_TICK: Duration = Duration::from_millis(50);
 /// Frames handled per wake before the iceoryx2 side is looked at again.
 const FRAMES_PER_WAKE: usize = 256;
 /// How often the hosts' figures go out to `uavnes inspect`.
@@ -287,7 +290,7 @@ fn serve(
     s.say(format!("listening for gateways on {}", s.opts.listen));
     while !stop.load(Ordering::Relaxed) {
         let mut first = up
-            .recv_timeout(TICK)
+            .recv_timeout(if s.hosts.is_empty() { IDLE_TICK } else { TICK })
             .map_err(|e| HubError::Zenoh(e.to_string()))?;
         let mut n = 0;
         while let Some(sample) = first.take() {
