@@ -83,7 +83,8 @@ pub struct HostView {
     pub bytes_in: u64,
     pub bytes_out: u64,
     pub rtt_us: Option<u64>,
-    /// "connected", "left", "lost".
+    /// "connected", "left", "lost"; in the final view, "connected at the end" for a gateway
+    /// still there when the learner stopped.
     pub state: String,
 }
 
@@ -344,7 +345,7 @@ fn serve(
         h.view.state = if h.bye {
             "left".into()
         } else {
-            "connected".into()
+            "connected at the end".into()
         };
     }
     s.publish_view();
