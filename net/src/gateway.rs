@@ -36,6 +36,9 @@ pub const TICK: Duration = Duration::from_millis(1);
 pub const IDLE_TICK: Duration = Duration::from_millis(20);
 /// How often an unanswered Hello is sent again.
 const HELLO_EVERY: Duration = Duration::from_millis(500);
+/// How long an actor whose publisher is gone may take to have its Leave read before it is
+/// reported dead.
+const LEAVE_WAIT: Duration = Duration::from_millis(500);
 /// How long the actors get to leave at the end before they are stopped.
 const LEAVE_GRACE: Duration = Duration::from_secs(10);
 
@@ -107,8 +110,9 @@ struct Slot {
     pid: u32,
     credits: u32,
     leave: Option<ControlMsg>,
-    /// Its publisher was gone at a housekeeping (after the control messages were read).
-    dead: bool,
+    /// When its publisher was first found gone. An actor that leaves drops its publisher
+    /// before its Leave is read: it counts as dead only after [`LEAVE_WAIT`] without one.
+    gone_since: Option<Instant>,
 }
 
 struct Gateway {
@@ -493,7 +497,7 @@ impl Gateway {
                         pid,
                         credits: self.opts.params.subscriber_buffer as u32,
                         leave: None,
-                        dead: false,
+                        gone_since: None,
                     });
                 }
                 self.control.send(c)?;
@@ -648,7 +652,8 @@ impl Gateway {
                 }
             }
             let s = self.slots[i].as_mut().expect("slot");
-            if (s.leave.is_some() || s.dead) && !s.sub.has_samples()? {
+            let dead = s.gone_since.is_some_and(|t| t.elapsed() >= LEAVE_WAIT);
+            if (s.leave.is_some() || dead) && !s.sub.has_samples()? {
                 let s = self.slots[i].take().expect("slot");
                 match s.leave {
                     Some(m) => {
@@ -694,11 +699,11 @@ impl Gateway {
         // A SIGKILLed actor is found dead only when somebody looks (its ports go, so its
         // publisher count drops to 0 and relay_batches reports it).
         uavnes_wire::cleanup_dead(&self.node);
-        // An actor that left sent its Leave before its publisher went: read those first.
+        // Leaves first: an actor that leaves may drop its publisher before its Leave is read.
         self.local_control()?;
         for s in self.slots.iter_mut().flatten() {
             if s.leave.is_none() && s.sub.publisher_count() == 0 {
-                s.dead = true;
+                s.gone_since.get_or_insert_with(Instant::now);
             }
         }
         self.weights.update_connections()?;
