@@ -23,7 +23,6 @@ use uavnes_wire::{
     ANY_ACTOR, Control, ControlMsg, ControlServer, NodeRole, Recv, RunId, SignalHandlingMode,
     TransitionSubscriber, WeightsPublisher, WireParams, signals,
 };
-use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 use crate::frame::{Frame, Limits, f32_at, format_version};
@@ -261,10 +260,7 @@ fn hello(
     let mut said_retry = false;
     loop {
         if welcome.is_none() && sent.is_none_or(|t| t.elapsed() >= HELLO_EVERY) {
-            let _ = session
-                .put(up_key, buf.clone())
-                .congestion_control(CongestionControl::Block)
-                .wait();
+            link::put_bytes(session, up_key, &buf);
             sent = Some(Instant::now());
         }
         if let Some(s) = signals::requested() {

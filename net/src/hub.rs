@@ -36,7 +36,6 @@ use uavnes_wire::{
 };
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
-use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
@@ -358,12 +357,7 @@ impl State {
     }
 
     fn put(&self, key: &str, bytes: &[u8]) {
-        // A failed put means the session is closing; liveness handles the rest.
-        let _ = self
-            .session
-            .put(key, bytes.to_vec())
-            .congestion_control(CongestionControl::Block)
-            .wait();
+        link::put_bytes(&self.session, key, bytes);
     }
 
     fn send_host(&mut self, i: usize, f: &Frame<'_>) {

@@ -168,11 +168,17 @@ pub fn put_frame(
     f: &crate::frame::Frame<'_>,
 ) -> u64 {
     f.encode(buf);
+    put_bytes(session, key, buf);
+    buf.len() as u64
+}
+
+/// Puts encoded bytes on `key`, reliably, waiting while the link is full (a failed put means
+/// the session is closing; liveness handles that).
+pub fn put_bytes(session: &Session, key: &str, bytes: &[u8]) {
     let _ = session
-        .put(key, buf.clone())
+        .put(key, bytes.to_vec())
         .congestion_control(CongestionControl::Block)
         .wait();
-    buf.len() as u64
 }
 
 /// Zenoh's own warnings and errors, and the handshakes it refuses (garbage on the port, a

@@ -111,6 +111,13 @@ fn listening(run: &Run, actors: u32, episodes: &str, port: u16, extra: &[&str]) 
     p
 }
 
+/// A free-running learner with one local actor, fast liveness, training until it is stopped.
+fn free_running_listener(run: &Run, port: u16) -> Proc {
+    let mut extra = vec!["--set", "train.lockstep=false"];
+    extra.extend_from_slice(FAST_PEERS);
+    listening(run, 1, LONG, port, &extra)
+}
+
 /// One local actor and a gateway with two: every row accounted for end to end, and in
 /// lockstep the same weights, bit for bit, as the all-local run of the same seed and ids.
 #[test]
@@ -169,9 +176,7 @@ fn remote_actors_train_the_all_local_run_bit_for_bit() {
 fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
     let run = Run::new("gwk");
     let port = free_port();
-    let mut extra = vec!["--set", "train.lockstep=false"];
-    extra.extend_from_slice(FAST_PEERS);
-    let mut learner = listening(&run, 1, LONG, port, &extra);
+    let mut learner = free_running_listener(&run, port);
     let joined_remote =
         |l: &str, n: usize| l.starts_with(&format!("actor {n} ")) && l.contains("joined");
     let gw = gateway(&run, port, &key_of(&run), "h1", "1,2", &["--actors", "1"]);
@@ -292,9 +297,7 @@ fn a_killed_gateway_is_noticed_and_a_new_one_rejoins() {
 fn wrong_keys_other_configs_and_garbage_are_refused() {
     let run = Run::new("ref");
     let port = free_port();
-    let mut extra = vec!["--set", "train.lockstep=false"];
-    extra.extend_from_slice(FAST_PEERS);
-    let mut learner = listening(&run, 1, LONG, port, &extra);
+    let mut learner = free_running_listener(&run, port);
     // Garbage straight onto the TCP port: Zenoh's handshake refuses it, one line.
     {
         let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
@@ -481,9 +484,7 @@ fn backpressure_crosses_the_network_and_taken_ids_are_refused() {
 fn a_killed_learner_ends_the_gateway_and_its_actors() {
     let run = Run::new("lk");
     let port = free_port();
-    let mut extra = vec!["--set", "train.lockstep=false"];
-    extra.extend_from_slice(FAST_PEERS);
-    let learner = listening(&run, 1, LONG, port, &extra);
+    let learner = free_running_listener(&run, port);
     let mut gw = gateway(&run, port, &key_of(&run), "h1", "1,2", &[]);
     learner
         .wait_lines(2, Duration::from_secs(60), |l| {
